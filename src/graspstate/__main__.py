@@ -1,0 +1,3 @@
+from graspstate.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,322 @@
+"""The GSA on-disk layout: case names, reading and (atomic) writing of cases.
+
+One format feeds everything (DESIGN.md §2)::
+
+    <root>/<object>/<width>_<force>_<label>/visual/0.jpg ... visual_time_list.npy
+    <root>/<object>/<width>_<force>_<label>/tactile/0.jpg ... tactile_time_list.npy
+
+Tactile JPGs are 4x4 RGB images with R, G, B = x, y, z of the XELA pad. The simulator and the
+converters write through :func:`write_case`, the loaders read through :func:`read_case`.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+LABELS: tuple[str, ...] = ("sliding", "appropriate", "excessive")
+VISUAL_DIR, TACTILE_DIR = "visual", "tactile"
+VISUAL_TIMES, TACTILE_TIMES = "visual_time_list.npy", "tactile_time_list.npy"
+NOMINAL_VISUAL_HZ, NOMINAL_TACTILE_HZ = 30.0, 60.0
+TAXEL_GRID = (4, 4)
+
+_CASE_RE = re.compile(r"^(?P<width>\d+(?:\.\d{1,2})?)_(?P<force>\d+)_(?P<label>\d+)$")
+
+
+class DataFormatError(ValueError):
+    """A file or folder does not follow the GSA layout; the message names the path and the problem."""
+
+    def __init__(self, path: os.PathLike | str, problem: str):
+        self.path = Path(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: {problem}")
+
+
+@dataclass(frozen=True, order=True)
+class CaseName:
+    """A parsed ``<width>_<force>_<label>`` case folder name (width in mm, force in N)."""
+
+    width: float
+    force: int
+    label: int
+
+    @classmethod
+    def parse(cls, text: str, path: os.PathLike | str | None = None) -> "CaseName":
+        m = _CASE_RE.match(text)
+        where = path if path is not None else text
+        if not m:
+            raise DataFormatError(
+                where,
+                f"malformed case name {text!r}: expected <width>_<force>_<label>, e.g. '10.3_3_1' "
+                "(width in mm with 0-2 decimals, integer force in N, label 0/1/2)",
+            )
+        label = int(m["label"])
+        if label not in range(len(LABELS)):
+            raise DataFormatError(
+                where, f"unknown label {label} in case name {text!r}: expected 0 (sliding), "
+                "1 (appropriate) or 2 (excessive)"
+            )
+        return cls(float(m["width"]), int(m["force"]), label)
+
+    def __str__(self) -> str:
+        return f"{format_width(self.width)}_{self.force}_{self.label}"
+
+    @property
+    def label_name(self) -> str:
+        return LABELS[self.label]
+
+
+def format_width(width: float) -> str:
+    """Width with at most two decimals and no trailing zeros: 10.3, 32.05, 11."""
+    text = f"{round(float(width), 2):.2f}".rstrip("0").rstrip(".")
+    return text or "0"
+
+
+@dataclass
+class CaseRecording:
+    """One grasp trial in memory: uint8 frames and float64 time stamps (epoch ms in real data)."""
+
+    visual: np.ndarray  # [T, H, W, 3] uint8
+    visual_times: np.ndarray  # [T] float64
+    tactile: np.ndarray  # [N, 4, 4, 3] uint8
+    tactile_times: np.ndarray  # [N] float64
+    extras: dict[str, np.ndarray] = field(default_factory=dict)  # extra .npy files (sim ground truth)
+    nominal_times: bool = False  # True when time stamps were absent and nominal rates were used
+
+    def __post_init__(self) -> None:
+        v, t = np.asarray(self.visual), np.asarray(self.tactile)
+        if v.ndim != 4 or v.shape[-1] != 3:
+            raise ValueError(f"visual frames must be [T, H, W, 3], got {v.shape}")
+        if t.ndim != 4 or t.shape[1:] != (*TAXEL_GRID, 3):
+            raise ValueError(f"tactile frames must be [N, 4, 4, 3], got {t.shape}")
+        if len(self.visual_times) != len(v):
+            raise ValueError(f"{len(v)} visual frames but {len(self.visual_times)} visual time stamps")
+        if len(self.tactile_times) != len(t):
+            raise ValueError(f"{len(t)} tactile frames but {len(self.tactile_times)} tactile time stamps")
+
+
+@dataclass(frozen=True)
+class CaseRef:
+    """Where a case lives: ``root/object/name``."""
+
+    root: Path
+    object: str
+    name: CaseName
+    folder: str  # the folder name as found on disk (e.g. '11' vs '11.0' stays as it was)
+
+    @property
+    def path(self) -> Path:
+        return self.root / self.object / self.folder
+
+    @property
+    def label(self) -> int:
+        return self.name.label
+
+    @property
+    def key(self) -> str:
+        return f"{self.object}/{self.folder}"
+
+
+def list_cases(root: os.PathLike | str, objects: list[str] | None = None) -> list[CaseRef]:
+    """All cases under ``root`` (sorted), optionally only of the named objects.
+
+    Folders whose names are not case names raise :class:`DataFormatError`; hidden folders and
+    in-progress temporary folders (``.tmp-*``) are ignored.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise DataFormatError(root, "dataset root does not exist or is not a folder")
+    refs = []
+    for obj in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        if objects is not None and obj.name not in objects:
+            continue
+        for case in sorted(c for c in obj.iterdir() if c.is_dir() and not c.name.startswith(".")):
+            refs.append(CaseRef(root, obj.name, CaseName.parse(case.name, case), case.name))
+    if objects is not None:
+        missing = sorted(set(objects) - {r.object for r in refs})
+        if missing:
+            raise DataFormatError(root, f"no cases for object(s) {missing}")
+    return refs
+
+
+def frame_files(folder: Path) -> list[Path]:
+    """The ``<n>.jpg`` files of a modality folder, in frame order; raises on gaps."""
+    numbered = []
+    for p in folder.glob("*.jpg"):
+        if not p.stem.isdigit():
+            raise DataFormatError(p, "frame file name is not a frame number (<n>.jpg)")
+        numbered.append((int(p.stem), p))
+    numbered.sort()
+    for expected, (n, p) in enumerate(numbered):
+        if n != expected:
+            raise DataFormatError(folder, f"frame numbers are not consecutive from 0: expected {expected}.jpg, found {n}.jpg")
+    return [p for _, p in numbered]
+
+
+def read_image(path: Path, size: tuple[int, int] | None = None) -> np.ndarray:
+    """An RGB JPG as uint8 [H, W, 3]; ``size`` = (H, W) checks its shape."""
+    try:
+        with Image.open(path) as im:
+            arr = np.asarray(im.convert("RGB"))
+    except (OSError, SyntaxError) as exc:
+        raise DataFormatError(path, f"unreadable image ({exc})") from exc
+    if size is not None and arr.shape[:2] != tuple(size):
+        raise DataFormatError(path, f"image is {arr.shape[1]}x{arr.shape[0]}, expected {size[1]}x{size[0]}")
+    return arr
+
+
+def _read_times(path: Path, count: int, hz: float) -> tuple[np.ndarray, bool]:
+    if not path.exists():
+        return np.arange(count, dtype=np.float64) * (1000.0 / hz), True
+    try:
+        times = np.asarray(np.load(path, allow_pickle=False), dtype=np.float64).reshape(-1)
+    except (ValueError, OSError) as exc:
+        raise DataFormatError(path, f"unreadable time list ({exc})") from exc
+    if len(times) != count:
+        raise DataFormatError(path, f"{len(times)} time stamps but {count} frames in the folder")
+    if count > 1 and not np.all(np.diff(times) > 0):
+        i = int(np.argmax(np.diff(times) <= 0))
+        raise DataFormatError(path, f"time stamps are not strictly increasing (index {i}: {times[i]} -> {times[i + 1]})")
+    return times, False
+
+
+def _read_modality(folder: Path, times_name: str, hz: float, size: tuple[int, int] | None):
+    if not folder.is_dir():
+        raise DataFormatError(folder, "missing modality folder")
+    files = frame_files(folder)
+    if not files:
+        raise DataFormatError(folder, "no frames (<n>.jpg) in the folder")
+    first = read_image(files[0], size)
+    frames = np.empty((len(files), *first.shape), dtype=np.uint8)
+    frames[0] = first
+    for i, p in enumerate(files[1:], start=1):
+        frames[i] = read_image(p, first.shape[:2])
+    times, nominal = _read_times(folder / times_name, len(files), hz)
+    return frames, times, nominal
+
+
+def read_case(path: os.PathLike | str, tactile_csv: os.PathLike | str | None = None) -> CaseRecording:
+    """Read one case folder. ``tactile_csv`` replaces the tactile JPGs by a raw-tactile CSV."""
+    path = Path(path)
+    visual, vt, v_nominal = _read_modality(path / VISUAL_DIR, VISUAL_TIMES, NOMINAL_VISUAL_HZ, None)
+    if tactile_csv is not None:
+        raw = read_tactile_csv(tactile_csv)
+        tactile, tt, t_nominal = raw.frames_uint8(), raw.times, False
+    else:
+        tactile, tt, t_nominal = _read_modality(path / TACTILE_DIR, TACTILE_TIMES, NOMINAL_TACTILE_HZ, TAXEL_GRID)
+    extras = {}
+    for p in sorted(path.glob("*.npy")):
+        extras[p.stem] = np.load(p, allow_pickle=False)
+    return CaseRecording(visual, vt, tactile, tt, extras, nominal_times=v_nominal or t_nominal)
+
+
+def write_image(path: Path, frame: np.ndarray, quality: int = 95) -> None:
+    Image.fromarray(np.ascontiguousarray(frame, dtype=np.uint8), "RGB").save(path, "JPEG", quality=quality)
+
+
+def write_case(
+    root: os.PathLike | str,
+    object_name: str,
+    case: CaseName | str,
+    recording: CaseRecording,
+    *,
+    overwrite: bool = False,
+) -> Path:
+    """Write a case atomically: into ``<object>/.tmp-<case>-*`` first, then renamed into place.
+
+    A killed writer leaves only a hidden temporary folder (ignored by readers), never a half case
+    under the real name. Extras are written as ``<name>.npy`` beside ``visual/`` and ``tactile/``.
+    """
+    name = case if isinstance(case, CaseName) else CaseName.parse(case)
+    obj_dir = Path(root) / object_name
+    obj_dir.mkdir(parents=True, exist_ok=True)
+    final = obj_dir / str(name)
+    if final.exists() and not overwrite:
+        raise FileExistsError(f"{final}: case already exists (pass overwrite=True to replace it)")
+    tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{name}-", dir=obj_dir))
+    try:
+        for sub, frames, times, times_name in (
+            (VISUAL_DIR, recording.visual, recording.visual_times, VISUAL_TIMES),
+            (TACTILE_DIR, recording.tactile, recording.tactile_times, TACTILE_TIMES),
+        ):
+            d = tmp / sub
+            d.mkdir()
+            for i, frame in enumerate(frames):
+                write_image(d / f"{i}.jpg", frame)
+            np.save(d / times_name, np.asarray(times, dtype=np.float64))
+        for key, arr in recording.extras.items():
+            np.save(tmp / f"{key}.npy", np.asarray(arr))
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return final
+
+
+# ---------------------------------------------------------------- raw-tactile CSV variant
+
+CSV_META_COLUMNS = ("object", "case", "width", "force", "label", "frame_idx", "time_sec")
+CSV_TAXEL_COLUMNS = tuple(f"{axis}_t{i:02d}" for axis in "xyz" for i in range(16))
+
+
+@dataclass
+class TactileCSV:
+    """A raw-tactile CSV: values in [0, 1] (tactile JPG pixel / 255), times in epoch ms."""
+
+    object: str
+    case: CaseName
+    times: np.ndarray  # [N] float64, epoch milliseconds (the column is misnamed time_sec)
+    values: np.ndarray  # [N, 4, 4, 3] float32, axes x, y, z; taxels row by row
+
+    def frames_uint8(self) -> np.ndarray:
+        return np.clip(np.rint(self.values * 255.0), 0, 255).astype(np.uint8)
+
+
+def read_tactile_csv(path: os.PathLike | str) -> TactileCSV:
+    """Read the raw-tactile CSV variant (DESIGN.md §2): one file per case."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise DataFormatError(path, f"cannot read ({exc})") from exc
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    if not lines:
+        raise DataFormatError(path, "empty CSV")
+    header = [h.strip() for h in lines[0].split(",")]
+    expected = list(CSV_META_COLUMNS + CSV_TAXEL_COLUMNS)
+    missing = [c for c in expected if c not in header]
+    if missing:
+        raise DataFormatError(path, f"missing column(s) {missing[:6]}{'...' if len(missing) > 6 else ''}")
+    col = {name: i for i, name in enumerate(header)}
+    rows = [ln.split(",") for ln in lines[1:]]
+    if not rows:
+        raise DataFormatError(path, "CSV has a header but no rows")
+    for r, row in enumerate(rows, start=2):
+        if len(row) != len(header):
+            raise DataFormatError(path, f"line {r}: {len(row)} fields, expected {len(header)}")
+    first = rows[0]
+    case = CaseName.parse(first[col["case"]].strip(), path)
+    try:
+        frame_idx = np.array([int(row[col["frame_idx"]]) for row in rows])
+        times = np.array([float(row[col["time_sec"]]) for row in rows], dtype=np.float64)
+        taxels = np.array([[float(row[col[c]]) for c in CSV_TAXEL_COLUMNS] for row in rows], dtype=np.float32)
+    except ValueError as exc:
+        raise DataFormatError(path, f"non-numeric value ({exc})") from exc
+    if not np.array_equal(frame_idx, np.arange(len(rows))):
+        raise DataFormatError(path, "frame_idx is not 0, 1, 2, ... in row order")
+    if len(times) > 1 and not np.all(np.diff(times) > 0):
+        raise DataFormatError(path, "time_sec is not strictly increasing")
+    if taxels.min() < 0 or taxels.max() > 1:
+        raise DataFormatError(path, f"taxel values outside [0, 1] (min {taxels.min()}, max {taxels.max()})")
+    # columns are x_t00..x_t15, y_..., z_...: [N, 3, 16] -> [N, 4, 4, 3]
+    values = taxels.reshape(len(rows), 3, *TAXEL_GRID).transpose(0, 2, 3, 1).copy()
+    return TactileCSV(first[col["object"]].strip(), case, times, values)
