@@ -46,9 +46,176 @@ def arguments(adder: Callable[[argparse.ArgumentParser], None]):
 
 # ------------------------------------------------------------------ data: info, validate
 
+
+def _add_data_root(p: argparse.ArgumentParser) -> None:
+    p.add_argument("root", help="dataset root: <root>/<object>/<width>_<force>_<label>/")
+    p.add_argument("--tactile-csv", default=None, metavar="DIR",
+                   help="root of a raw-tactile CSV tree to use instead of the tactile JPGs")
+
+
+def _add_validate(p: argparse.ArgumentParser) -> None:
+    _add_data_root(p)
+    p.add_argument("--headers-only", action="store_true",
+                   help="read image headers only (faster; misses truncated JPGs)")
+
+
+@command("validate", "check a GSA-layout dataset and list every problem (non-zero exit when any)")
+@arguments(_add_validate)
+def _validate(args) -> int:
+    from graspstate.data.validate import run_validate
+
+    return run_validate(args.root, decode=not args.headers_only, tactile_csv=args.tactile_csv)
+
+
+@command("info", "table of objects, cases per label, frames per case, measured rates")
+@arguments(_add_data_root)
+def _info(args) -> int:
+    from graspstate.data.summary import print_info
+
+    return print_info(args.root, tactile_csv=args.tactile_csv)
+
+
 # ------------------------------------------------------------------ models: models, export
 
+
+def _add_model_options(p: argparse.ArgumentParser) -> None:
+    """Options common to every model family (left out: each family's default)."""
+    p.add_argument("--image-size", type=int, help="visual frame side in pixels (default: each model's, 112)")
+    p.add_argument("--seq-len", type=int, help="visual frames per window m; tactile uses 2m (default 5)")
+    p.add_argument("--modality", choices=["fusion", "visual", "tactile"], help="inputs used (default fusion)")
+
+
+def _model_options(args) -> dict:
+    pairs = {"image_size": args.image_size, "seq_len": args.seq_len, "modality": args.modality}
+    return {k: v for k, v in pairs.items() if v is not None}
+
+
+def _add_models(p: argparse.ArgumentParser) -> None:
+    p.add_argument("names", nargs="*", help="models to profile (default: every registered model)")
+    _add_model_options(p)
+    p.add_argument("--repeats", type=int, default=5, help="timed runs per measurement (median reported)")
+    p.add_argument("--no-timing", action="store_true", help="only parameters and FLOPs")
+    p.add_argument("--device", default="cpu", help="device for the timings, e.g. cpu or cuda")
+
+
+@command("models", "table of registered models: parameters, FLOPs per sample, CPU latency and throughput")
+@arguments(_add_models)
+def _models(args) -> int:
+    from graspstate.models.profile import print_models
+
+    try:
+        return print_models(args.names, repeats=args.repeats, timing=not args.no_timing, device=args.device, **_model_options(args))
+    except ValueError as exc:
+        print(f"graspstate models: {exc}", file=sys.stderr)
+        return 2
+
+
+def _add_export(p: argparse.ArgumentParser) -> None:
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--checkpoint", help="checkpoint directory (model.safetensors + config.json)")
+    source.add_argument("--model", help="registered model name, exported with fresh weights")
+    p.add_argument("--out", required=True, help="ONNX file to write")
+    _add_model_options(p)
+    p.add_argument("--opset", type=int, default=17, help="ONNX opset version")
+    p.add_argument("--no-verify", action="store_true", help="skip the onnxruntime-vs-PyTorch check")
+
+
+@command("export", "export a model to ONNX and check onnxruntime against PyTorch")
+@arguments(_add_export)
+def _export(args) -> int:
+    from graspstate.models.export import export_command
+
+    try:
+        return export_command(
+            args.out, checkpoint=args.checkpoint, name=args.model, opset=args.opset, verify=not args.no_verify, **_model_options(args)
+        )
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"graspstate export: {exc}", file=sys.stderr)
+        return 2
+
+
 # ------------------------------------------------------------------ training: train, evaluate, sweep
+
+
+def _add_train(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", help="dataset root in the GSA layout")
+    p.add_argument("--model", help="registered model name (see 'graspstate models')")
+    p.add_argument("--out", required=True, help="run folder (checkpoints, logs, split, stats)")
+    p.add_argument("--config", help="YAML file of TrainConfig keys; flags override it")
+    p.add_argument("--preset", choices=("default", "paper"),
+                   help="paper: the paper's values verbatim (Adam lr 1e-7, batch 8); default: lr 1e-4")
+    p.add_argument("--resume", action="store_true", help="continue from the run's 'last' checkpoint")
+    for flag, kind in (("--epochs", int), ("--batch-size", int), ("--lr", float), ("--seed", int),
+                       ("--length", int), ("--interval", int), ("--image-size", int), ("--num-workers", int),
+                       ("--patience", int), ("--checkpoint-every-steps", int), ("--data-fraction", float)):
+        p.add_argument(flag, type=kind)
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"))
+    p.add_argument("--cache-dir", help="packed uint8 frame cache (decode each case once)")
+    p.add_argument("--test-objects", nargs="+", help="objects held out for test (default: the reference's)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+@command("train", "train a model; select on validation, score test once (torchrun for several processes)")
+@arguments(_add_train)
+def _train(args) -> int:
+    from graspstate.training.api import resolve_config, train
+
+    keys = ("data", "model", "preset", "epochs", "batch_size", "lr", "seed", "length", "interval", "image_size",
+            "num_workers", "patience", "checkpoint_every_steps", "data_fraction", "device", "cache_dir", "test_objects")
+    config = resolve_config(args.config, args.out, args.resume, **{k: getattr(args, k) for k in keys})
+    result = train(config, args.out, resume=args.resume, progress=not args.no_progress)
+    if result.test is not None:
+        t = result.test
+        print(f"{args.out}: best epoch {result.best_epoch} (validation F1 {100 * result.best_val.get('f1', 0):.2f}%); "
+              f"test accuracy {100 * t.accuracy:.2f}%, precision {100 * t.precision:.2f}%, "
+              f"recall {100 * t.recall:.2f}%, F1 {100 * t.f1:.2f}%"
+              + ("; stopped early" if result.stopped_early else ""))
+    return 0
+
+
+def _add_evaluate(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--run", required=True, help="run folder written by 'graspstate train'")
+    p.add_argument("--data", help="dataset root (default: the one the run was trained on)")
+    p.add_argument("--split", default="test", choices=("train", "val", "test"))
+    p.add_argument("--no-progress", action="store_true")
+
+
+@command("evaluate", "score a run's best model: macro P/R/F1, per class, confusion PNG, size, FLOPs, latency")
+@arguments(_add_evaluate)
+def _evaluate(args) -> int:
+    from pathlib import Path
+
+    from graspstate.training.evaluate import evaluate_run
+
+    evaluate_run(args.run, args.data, args.split, progress=not args.no_progress)
+    print((Path(args.run) / f"eval_{args.split}.md").read_text(), end="")
+    return 0
+
+
+def _add_sweep(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--table", required=True, nargs="+", choices=("length", "interval", "image-size", "modality", "all"))
+    p.add_argument("--data", required=True, help="dataset root in the GSA layout")
+    p.add_argument("--out", required=True, help="folder for the runs, tables and figures")
+    p.add_argument("--model", help="model of every column (default: the config's, else the paper's c3d_vtfn)")
+    p.add_argument("--config", help="YAML TrainConfig every column starts from")
+    p.add_argument("--scale", default="full",
+                   help="full | cpu | tiny, or epochs=N,fraction=F,image_cap=S (printed in every table)")
+    p.add_argument("--cache-dir", help="packed uint8 frame cache")
+    p.add_argument("--no-progress", action="store_true")
+
+
+@command("sweep", "the paper's ablation Tables II-V: train every setting, tables beside the paper's numbers")
+@arguments(_add_sweep)
+def _sweep(args) -> int:
+    from graspstate.training.api import resolve_config
+    from graspstate.training.sweep import SweepScale, sweep
+
+    scale = SweepScale.parse(args.scale)
+    base = resolve_config(args.config, args.out, False, data=args.data, model=args.model, cache_dir=args.cache_dir)
+    for path in sweep(base, args.table, args.out, scale, progress=not args.no_progress).values():
+        print(path.read_text())
+    return 0
+
 
 # ------------------------------------------------------------------ sim: simulate
 

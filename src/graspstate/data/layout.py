@@ -24,7 +24,9 @@ from PIL import Image
 LABELS: tuple[str, ...] = ("sliding", "appropriate", "excessive")
 VISUAL_DIR, TACTILE_DIR = "visual", "tactile"
 VISUAL_TIMES, TACTILE_TIMES = "visual_time_list.npy", "tactile_time_list.npy"
+CSV_DIR = "tactile_raw"  # raw-tactile CSV variant: <case>/tactile_raw/<case>.csv
 NOMINAL_VISUAL_HZ, NOMINAL_TACTILE_HZ = 30.0, 60.0
+NOMINAL_TACTILE_PHASE = 0.5  # nominal tactile stamps sit half a period after the camera's
 TAXEL_GRID = (4, 4)
 
 _CASE_RE = re.compile(r"^(?P<width>\d+(?:\.\d{1,2})?)_(?P<force>\d+)_(?P<label>\d+)$")
@@ -124,11 +126,14 @@ class CaseRef:
         return f"{self.object}/{self.folder}"
 
 
-def list_cases(root: os.PathLike | str, objects: list[str] | None = None) -> list[CaseRef]:
+def list_cases(
+    root: os.PathLike | str, objects: list[str] | None = None, *, bad_names: list | None = None
+) -> list[CaseRef]:
     """All cases under ``root`` (sorted), optionally only of the named objects.
 
-    Folders whose names are not case names raise :class:`DataFormatError`; hidden folders and
-    in-progress temporary folders (``.tmp-*``) are ignored.
+    Folders whose names are not case names raise :class:`DataFormatError`, or are appended (as
+    that error) to ``bad_names`` when a list is given, so a loader can skip them and count them.
+    Hidden folders and in-progress temporary folders (``.tmp-*``) are ignored.
     """
     root = Path(root)
     if not root.is_dir():
@@ -138,7 +143,14 @@ def list_cases(root: os.PathLike | str, objects: list[str] | None = None) -> lis
         if objects is not None and obj.name not in objects:
             continue
         for case in sorted(c for c in obj.iterdir() if c.is_dir() and not c.name.startswith(".")):
-            refs.append(CaseRef(root, obj.name, CaseName.parse(case.name, case), case.name))
+            try:
+                name = CaseName.parse(case.name, case)
+            except DataFormatError as exc:
+                if bad_names is None:
+                    raise
+                bad_names.append(exc)
+                continue
+            refs.append(CaseRef(root, obj.name, name, case.name))
     if objects is not None:
         missing = sorted(set(objects) - {r.object for r in refs})
         if missing:
@@ -172,22 +184,55 @@ def read_image(path: Path, size: tuple[int, int] | None = None) -> np.ndarray:
     return arr
 
 
-def _read_times(path: Path, count: int, hz: float) -> tuple[np.ndarray, bool]:
+def nominal_times(count: int, hz: float, phase: float = 0.0) -> np.ndarray:
+    """Time stamps (ms) at a nominal rate, ``phase`` periods after 0.
+
+    Tactile nominal stamps use phase 0.5 so that they never coincide with camera stamps: the
+    window rule takes tactile frames *strictly* between camera frames, and coinciding stamps would
+    leave every window one tactile frame short.
+    """
+    return (np.arange(count, dtype=np.float64) + phase) * (1000.0 / hz)
+
+
+def case_time_stamps(
+    visual_times: np.ndarray | None, n_visual: int, tactile_times: np.ndarray | None, n_tactile: int
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """``(visual_times, tactile_times, nominal)``: the recorded stamps, or nominal 30/60 Hz ones.
+
+    When either time list is absent BOTH modalities get nominal stamps: a nominal clock starting
+    at 0 cannot be aligned with a recorded epoch-ms clock.
+    """
+    if visual_times is not None and tactile_times is not None:
+        return visual_times, tactile_times, False
+    return (nominal_times(n_visual, NOMINAL_VISUAL_HZ),
+            nominal_times(n_tactile, NOMINAL_TACTILE_HZ, NOMINAL_TACTILE_PHASE), True)
+
+
+def _read_times(path: Path, count: int) -> np.ndarray | None:
+    """The time list beside the frames; None when absent (the caller falls back to nominal rates)."""
     if not path.exists():
-        return np.arange(count, dtype=np.float64) * (1000.0 / hz), True
+        return None
     try:
         times = np.asarray(np.load(path, allow_pickle=False), dtype=np.float64).reshape(-1)
     except (ValueError, OSError) as exc:
         raise DataFormatError(path, f"unreadable time list ({exc})") from exc
+    problem = times_problem(times, count)
+    if problem:
+        raise DataFormatError(path, problem)
+    return times
+
+
+def times_problem(times: np.ndarray, count: int) -> str | None:
+    """What is wrong with a time list for ``count`` frames (None when fine); shared with validation."""
     if len(times) != count:
-        raise DataFormatError(path, f"{len(times)} time stamps but {count} frames in the folder")
+        return f"{len(times)} time stamps but {count} frames in the folder (expected one per frame)"
     if count > 1 and not np.all(np.diff(times) > 0):
         i = int(np.argmax(np.diff(times) <= 0))
-        raise DataFormatError(path, f"time stamps are not strictly increasing (index {i}: {times[i]} -> {times[i + 1]})")
-    return times, False
+        return f"time stamps are not strictly increasing (index {i}: {times[i]} -> {times[i + 1]})"
+    return None
 
 
-def _read_modality(folder: Path, times_name: str, hz: float, size: tuple[int, int] | None):
+def _read_modality(folder: Path, times_name: str, size: tuple[int, int] | None):
     if not folder.is_dir():
         raise DataFormatError(folder, "missing modality folder")
     files = frame_files(folder)
@@ -198,23 +243,23 @@ def _read_modality(folder: Path, times_name: str, hz: float, size: tuple[int, in
     frames[0] = first
     for i, p in enumerate(files[1:], start=1):
         frames[i] = read_image(p, first.shape[:2])
-    times, nominal = _read_times(folder / times_name, len(files), hz)
-    return frames, times, nominal
+    return frames, _read_times(folder / times_name, len(files))
 
 
 def read_case(path: os.PathLike | str, tactile_csv: os.PathLike | str | None = None) -> CaseRecording:
     """Read one case folder. ``tactile_csv`` replaces the tactile JPGs by a raw-tactile CSV."""
     path = Path(path)
-    visual, vt, v_nominal = _read_modality(path / VISUAL_DIR, VISUAL_TIMES, NOMINAL_VISUAL_HZ, None)
+    visual, vt = _read_modality(path / VISUAL_DIR, VISUAL_TIMES, None)
     if tactile_csv is not None:
         raw = read_tactile_csv(tactile_csv)
-        tactile, tt, t_nominal = raw.frames_uint8(), raw.times, False
+        tactile, tt = raw.frames_uint8(), raw.times
     else:
-        tactile, tt, t_nominal = _read_modality(path / TACTILE_DIR, TACTILE_TIMES, NOMINAL_TACTILE_HZ, TAXEL_GRID)
+        tactile, tt = _read_modality(path / TACTILE_DIR, TACTILE_TIMES, TAXEL_GRID)
+    vt, tt, nominal = case_time_stamps(vt, len(visual), tt, len(tactile))
     extras = {}
     for p in sorted(path.glob("*.npy")):
         extras[p.stem] = np.load(p, allow_pickle=False)
-    return CaseRecording(visual, vt, tactile, tt, extras, nominal_times=v_nominal or t_nominal)
+    return CaseRecording(visual, vt, tactile, tt, extras, nominal_times=nominal)
 
 
 def write_image(path: Path, frame: np.ndarray, quality: int = 95) -> None:
@@ -263,6 +308,16 @@ def write_case(
 
 
 # ---------------------------------------------------------------- raw-tactile CSV variant
+
+
+def case_csv_path(case_dir: os.PathLike | str, csv_root: os.PathLike | str | None = None) -> Path:
+    """Where a case's raw-tactile CSV lives: ``<csv_root or root>/<object>/<case>/tactile_raw/<case>.csv``.
+
+    ``csv_root`` is the root of a separate CSV-variant tree; None means inside the case folder.
+    """
+    case_dir = Path(case_dir)
+    base = case_dir if csv_root is None else Path(csv_root) / case_dir.parent.name / case_dir.name
+    return base / CSV_DIR / f"{case_dir.name}.csv"
 
 CSV_META_COLUMNS = ("object", "case", "width", "force", "label", "frame_idx", "time_sec")
 CSV_TAXEL_COLUMNS = tuple(f"{axis}_t{i:02d}" for axis in "xyz" for i in range(16))

@@ -1,1 +1,10 @@
-"""graspstate.models"""
+"""graspstate.models: C3D-VTFN (the paper's Table I), baselines and a compact real-time model.
+
+Every model maps ``visual [N, 3, m, H, W]`` and ``tactile [N, 3, 2m, 4, 4]`` to logits ``[N, 3]``;
+build them by name with ``create_model(name, **config)``.
+"""
+
+from graspstate.models.layers import GraspStateModel, ModelConfig
+from graspstate.models.registry import create_model, create_model_from_yaml, list_models
+
+__all__ = ["GraspStateModel", "ModelConfig", "create_model", "create_model_from_yaml", "list_models"]

@@ -1,0 +1,277 @@
+"""Streaming grasp state assessment: live camera and tactile frames in, a state per camera tick out.
+
+The assessor keeps two bounded buffers and, at each camera tick, builds the newest complete window
+with :func:`graspstate.data.windows.newest_window` and the training loader's preprocessing, so the
+live model sees exactly what it was trained on (a test compares both on a recorded trial).
+
+Defined behaviour on imperfect streams (times are in the stream's own unit, set by
+``AssessorConfig.time_units_per_second``, e.g. 1000 for the real rig's epoch milliseconds):
+
+- **Jitter**: windows are selected by time stamp, exactly as offline; irregular intervals need
+  no special case.
+- **Duplicate time stamp** (a frame whose stamp equals one already buffered): dropped, the first
+  frame wins; counted in ``counters["visual_duplicate"]`` / ``["tactile_duplicate"]``.
+- **Out-of-order camera frame** (older than the newest): dropped (its tick has passed); counted.
+- **Out-of-order tactile frame**: inserted in time order when it can still fall into a buffered
+  window (newer than the oldest buffered camera frame), else dropped as too late; counted.
+- **Dropped camera frame** (an interval longer than ``gap_factor`` nominal periods): with
+  ``on_visual_gap="restart"`` (default) the visual history is cleared and the window refills
+  (``m*s`` ticks without a decision, as the loader never sees such a window in training);
+  ``"accept"`` keeps the frame and builds windows by index across the gap.
+- **Stalled tactile sensor** (the newest tactile frame is older than the camera frame by more than
+  ``stall_periods`` tactile periods): no decision, status ``"tactile_stalled"``. Windows with too
+  few tactile frames are skipped, as the loader skips them (status ``"short_tactile"``).
+- **Stalled camera**: no camera ticks means no decisions; :meth:`camera_stalled` tells a caller
+  (the controller loop holds its command whenever it gets no assessment).
+
+:meth:`push_visual` returns an :class:`Assessment` or None; ``status`` always says why.
+"""
+
+from __future__ import annotations
+
+import bisect
+import time
+from collections import deque
+from dataclasses import dataclass, field
+import numpy as np
+import torch
+
+from graspstate.data.dataset import to_tensor
+from graspstate.data.layout import LABELS
+from graspstate.data.normalize import ChannelStats
+from graspstate.data.sources import channel_first, resize_frame
+from graspstate.data.windows import WindowSpec, newest_window
+
+
+@dataclass(frozen=True)
+class AssessorConfig:
+    """Stream expectations and the policy for dropped camera frames (see the module docstring)."""
+
+    time_units_per_second: float = 1000.0
+    visual_hz: float = 30.0
+    tactile_hz: float = 60.0
+    gap_factor: float = 1.8
+    stall_periods: float = 4.0
+    on_visual_gap: str = "restart"
+    max_tactile_frames: int = 512
+
+    def __post_init__(self) -> None:
+        for name in ("time_units_per_second", "visual_hz", "tactile_hz", "stall_periods"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"AssessorConfig.{name} must be > 0, got {getattr(self, name)}")
+        if not self.gap_factor > 1:
+            raise ValueError(f"AssessorConfig.gap_factor must be > 1 (in camera periods), got {self.gap_factor}")
+        if self.on_visual_gap not in ("restart", "accept"):
+            raise ValueError(f"AssessorConfig.on_visual_gap must be 'restart' or 'accept', got {self.on_visual_gap!r}")
+        if self.max_tactile_frames < 1:
+            raise ValueError(f"AssessorConfig.max_tactile_frames must be >= 1, got {self.max_tactile_frames}")
+
+    @property
+    def visual_period(self) -> float:
+        return self.time_units_per_second / self.visual_hz
+
+    @property
+    def tactile_period(self) -> float:
+        return self.time_units_per_second / self.tactile_hz
+
+
+@dataclass(frozen=True)
+class Assessment:
+    """One decision: the state at camera time ``time`` from the window opening at ``window_start``."""
+
+    time: float
+    state: int
+    probabilities: np.ndarray  # [3] softmax over sliding / appropriate / excessive
+    latency_s: float  # push_visual call to result: window build, preprocessing, model forward
+    window_start: float
+
+    @property
+    def label(self) -> str:
+        return LABELS[self.state]
+
+
+@dataclass
+class _Stream:
+    """Time-sorted frames of one modality (bounded by the caller)."""
+
+    times: list[float] = field(default_factory=list)
+    frames: list[np.ndarray] = field(default_factory=list)
+
+    def drop_before(self, n: int) -> None:
+        del self.times[:n], self.frames[:n]
+
+
+class WindowPreprocess:
+    """The training loader's frame pipeline, applied live.
+
+    Camera frames are resized on arrival with the loader's :func:`resize_frame` (bilinear, PIL),
+    so each tick only stacks buffered frames; windows become channel-first tensors normalised by
+    the training split's :class:`ChannelStats` through the loader's :func:`to_tensor`.
+    """
+
+    def __init__(self, stats: ChannelStats | None, image_size: int):
+        if not isinstance(image_size, int) or image_size < 1:
+            raise ValueError(f"image_size must be a positive integer, got {image_size!r}")
+        self.image_size = image_size
+        s = stats or ChannelStats.identity()
+        self._visual_affine, self._tactile_affine = s.affine("visual"), s.affine("tactile")
+
+    def frame(self, frame: np.ndarray) -> np.ndarray:
+        return resize_frame(frame, self.image_size)
+
+    def visual(self, frames: np.ndarray) -> torch.Tensor:
+        """uint8 [m, S, S, 3] -> normalised float32 [3, m, S, S]."""
+        return to_tensor(channel_first(frames), *self._visual_affine)
+
+    def tactile(self, frames: np.ndarray) -> torch.Tensor:
+        """uint8 [2m, 4, 4, 3] -> normalised float32 [3, 2m, 4, 4]."""
+        return to_tensor(channel_first(frames), *self._tactile_affine)
+
+
+class GraspStateAssessor:
+    """Feed it ``push_tactile`` / ``push_visual`` as frames arrive; decisions come at camera ticks.
+
+    ``stats`` are the training split's normalisation statistics (the run's ``stats.json``);
+    ``image_size`` defaults to the model's own (``model.cfg.image_size``). A single-modality model
+    still needs both streams (windows are defined by both), but only its modality is preprocessed.
+    """
+
+    def __init__(
+        self,
+        model: torch.nn.Module,
+        stats: ChannelStats | None,
+        spec: WindowSpec,
+        config: AssessorConfig | None = None,
+        image_size: int | None = None,
+    ):
+        cfg = getattr(model, "cfg", None)
+        if image_size is None:
+            if cfg is None:
+                raise ValueError("image_size is required for a model without .cfg.image_size")
+            image_size = cfg.image_size
+        if cfg is not None and getattr(cfg, "seq_len", spec.length) != spec.length:
+            raise ValueError(f"model expects windows of {cfg.seq_len} frames but the WindowSpec has length {spec.length}")
+        self.model = model.eval()
+        self.preprocess = WindowPreprocess(stats, image_size)
+        self._uses = (getattr(cfg, "uses_visual", True), getattr(cfg, "uses_tactile", True))
+        self.spec = spec
+        self.config = config or AssessorConfig()
+        self._visual = _Stream()
+        self._tactile = _Stream()
+        self.status = "filling"
+        self.counters: dict[str, int] = dict.fromkeys(
+            (
+                "assessed", "filling", "short_tactile", "tactile_stalled", "visual_gap",
+                "visual_duplicate", "visual_out_of_order", "tactile_duplicate",
+                "tactile_out_of_order", "tactile_too_late", "tactile_overflow",
+            ),
+            0,
+        )
+
+    # ------------------------------------------------------------------ input
+
+    def push_tactile(self, frame: np.ndarray, t: float) -> None:
+        """Buffer one 4x4x3 uint8 tactile frame stamped ``t``."""
+        frame = _check_frame(frame, (4, 4, 3), "tactile")
+        t = float(t)
+        times = self._tactile.times
+        if times and t <= times[-1]:
+            pos = bisect.bisect_left(times, t)
+            if pos < len(times) and times[pos] == t:
+                self.counters["tactile_duplicate"] += 1
+                return
+            if self._visual.times and t <= self._visual.times[0]:
+                self.counters["tactile_too_late"] += 1  # before every buffered window: useless
+                return
+            self.counters["tactile_out_of_order"] += 1
+            times.insert(pos, t)
+            self._tactile.frames.insert(pos, frame)
+        else:
+            times.append(t)
+            self._tactile.frames.append(frame)
+        overflow = len(times) - self.config.max_tactile_frames
+        if overflow > 0:  # camera stalled while tactile kept coming: keep the newest
+            self.counters["tactile_overflow"] += overflow
+            self._tactile.drop_before(overflow)
+
+    def push_visual(self, frame: np.ndarray, t: float) -> Assessment | None:
+        """Buffer camera frame ``t``; assess the newest complete window, or None (see ``status``)."""
+        started = time.perf_counter()
+        frame = _check_frame(frame, None, "visual")
+        t = float(t)
+        vis = self._visual
+        if vis.times and t <= vis.times[-1]:
+            return self._none("visual_duplicate" if t in vis.times else "visual_out_of_order")
+        frame = self.preprocess.frame(frame)
+        gap = bool(vis.times) and t - vis.times[-1] > self.config.gap_factor * self.config.visual_period
+        if gap:
+            self.counters["visual_gap"] += 1
+            if self.config.on_visual_gap == "restart":
+                vis.drop_before(len(vis.times))
+        vis.times.append(t)
+        vis.frames.append(frame)
+        vis.drop_before(max(0, len(vis.times) - (self.spec.span + 1)))
+        # tactile frames at or before the oldest camera frame can never enter a window again
+        self._tactile.drop_before(bisect.bisect_right(self._tactile.times, vis.times[0]))
+        if len(vis.times) < self.spec.span + 1:
+            return self._none("filling")
+        tt = self._tactile.times
+        if not tt or t - tt[-1] > self.config.stall_periods * self.config.tactile_period:
+            return self._none("tactile_stalled")
+        found = newest_window(np.asarray(vis.times), np.asarray(tt), self.spec)
+        if found is None:
+            return self._none("short_tactile")
+        v_idx, t_idx = found
+        visual = np.stack([vis.frames[i] for i in v_idx])
+        tactile = np.stack([self._tactile.frames[i] for i in t_idx])
+        probs = self.probabilities(visual, tactile)
+        self.status = "assessed"
+        self.counters["assessed"] += 1
+        return Assessment(t, int(np.argmax(probs)), probs, time.perf_counter() - started, vis.times[0])
+
+    # ------------------------------------------------------------------ model
+
+    def window_tensors(self, visual: np.ndarray, tactile: np.ndarray) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+        """Model inputs [1, ...] of one window of uint8 frames (visual already at the image size)."""
+        use_v, use_t = self._uses
+        v = self.preprocess.visual(visual)[None] if use_v else None
+        tac = self.preprocess.tactile(tactile)[None] if use_t else None
+        return v, tac
+
+    @torch.inference_mode()
+    def probabilities(self, visual: np.ndarray, tactile: np.ndarray) -> np.ndarray:
+        """Class probabilities of one window of uint8 frames, through the training preprocessing."""
+        logits = self.model(*self.window_tensors(visual, tactile))
+        return torch.softmax(logits.float(), dim=1)[0].numpy()
+
+    # ------------------------------------------------------------------ state
+
+    def camera_stalled(self, now: float) -> bool:
+        """True when no camera frame arrived for ``stall_periods`` camera periods before ``now``."""
+        last = self._visual.times[-1] if self._visual.times else None
+        return last is None or now - last > self.config.stall_periods * self.config.visual_period
+
+    def reset(self) -> None:
+        """Forget all buffered frames (a new trial); counters are kept."""
+        self._visual, self._tactile, self.status = _Stream(), _Stream(), "filling"
+
+    @property
+    def buffered(self) -> tuple[int, int]:
+        """(camera frames, tactile frames) currently held: bounded by ``m*s + 1`` and ``max_tactile_frames``."""
+        return len(self._visual.times), len(self._tactile.times)
+
+    def _none(self, status: str) -> None:
+        self.status = status
+        self.counters[status] += 1
+        return None
+
+
+def _check_frame(frame: np.ndarray, shape: tuple[int, ...] | None, what: str) -> np.ndarray:
+    arr = np.asarray(frame)
+    if arr.dtype != np.uint8:
+        raise ValueError(f"{what} frame must be uint8 (as stored in the GSA layout), got {arr.dtype}")
+    if shape is not None and arr.shape != shape:
+        raise ValueError(f"{what} frame must have shape {shape}, got {arr.shape}")
+    if shape is None and (arr.ndim != 3 or arr.shape[-1] != 3):
+        raise ValueError(f"{what} frame must be [H, W, 3] RGB, got {arr.shape}")
+    return arr

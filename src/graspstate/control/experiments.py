@@ -1,0 +1,355 @@
+"""Closed-loop grasp adjustment in the simulator: the paper's section IV-C (Figs. 7-8) made runnable.
+
+One trial: the simulated gripper starts from a preset that slips (``sliding``: the paper's 5 N at a
+width just wider than the object, like its 66 mm on a bottle) or crushes (``excessive``: the paper's
+32 N with the width target twice the damage limit inside the object, like its 48 mm), lifts, and at
+every camera tick the streaming assessor judges the newest window and the controller adjusts the
+command. The same preset is also run without adjustment (``hold``), as the paper's dashed curves.
+
+Live frames go through the dataset's JPEG encoding (quality 95, the layout's) before the assessor,
+so the model sees what it was trained on. Scores per trial:
+
+- **success**: lifted without slipping (the simulator's slip threshold) and the squeeze at the end
+  of the trial within the object's damage limit;
+- **time to appropriate**: seconds from the first camera tick until the true state becomes
+  ``appropriate`` and stays so to the end (None if it does not settle);
+- **agreement**: share of assessed ticks during lift and hold whose predicted state equals the
+  simulator's instantaneous true state (before the lift nothing can slip, so those ticks are not
+  scored).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+from PIL import Image
+from tqdm import tqdm
+
+from graspstate.control.assessor import AssessorConfig, GraspStateAssessor
+from graspstate.control.policies import Controller, GripperLimits, create_controller
+from graspstate.data.layout import LABELS, write_image
+from graspstate.data.normalize import ChannelStats
+from graspstate.data.windows import WindowSpec
+
+STARTS = ("sliding", "excessive")
+DEFAULT_CONTROLLERS = ("paper", "paper-corrected", "adaptive")
+LIFT_PHASES = (2, 3)  # sim.trial.PHASES: approach, close, lift, hold
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Presets, rendering and seeds of the closed-loop trials (loadable from YAML via ``from_dict``)."""
+
+    sliding_force_n: float = 5.0
+    sliding_width_margin_mm: float = 2.0  # width target this much wider than the object
+    excessive_force_n: float = 32.0
+    excessive_squeeze_limits: float = 2.0  # width target this many damage limits inside the object
+    camera_size: int | None = None  # render size; None = the model's image size
+    jpeg_quality: int | None = 95  # None: feed raw frames (no JPEG round trip)
+    force_quantum_n: float | None = None  # 2.0 = the older RG2's force steps
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("sliding_force_n", "excessive_force_n", "excessive_squeeze_limits"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"ExperimentConfig.{name} must be > 0, got {getattr(self, name)}")
+        if self.camera_size is not None and self.camera_size < 8:
+            raise ValueError(f"ExperimentConfig.camera_size must be >= 8 or None, got {self.camera_size}")
+        if self.jpeg_quality is not None and not 1 <= self.jpeg_quality <= 100:
+            raise ValueError(f"ExperimentConfig.jpeg_quality must be 1-100 or None, got {self.jpeg_quality}")
+        GripperLimits(force_quantum_n=self.force_quantum_n)  # validates the quantum
+
+    @classmethod
+    def from_dict(cls, values: dict) -> "ExperimentConfig":
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown ExperimentConfig field(s) {unknown}; expected a subset of {sorted(known)}")
+        return cls(**values)
+
+    def preset(self, spec, start: str) -> tuple[float, float]:
+        """(width mm, force N) of a ``sliding`` or ``excessive`` start on object ``spec``."""
+        if start == "sliding":
+            return spec.width_mm + self.sliding_width_margin_mm, self.sliding_force_n
+        if start == "excessive":
+            return max(0.0, spec.width_mm - self.excessive_squeeze_limits * spec.damage_limit_mm), self.excessive_force_n
+        raise ValueError(f"start must be one of {STARTS}, got {start!r}")
+
+
+@dataclass
+class TrialTrace:
+    """Everything one closed-loop trial did, tick by tick, and its scores."""
+
+    object: str
+    start: str
+    controller: str
+    time_s: list[float] = field(default_factory=list)
+    command_width_mm: list[float] = field(default_factory=list)
+    command_force_n: list[float] = field(default_factory=list)
+    gap_mm: list[float] = field(default_factory=list)
+    predicted: list[int] = field(default_factory=list)  # -1: no assessment this tick
+    true_state: list[int] = field(default_factory=list)
+    phase: list[int] = field(default_factory=list)
+    latency_ms: list[float] = field(default_factory=list)
+    outcome: dict = field(default_factory=dict)
+
+    @property
+    def adjusted(self) -> bool:
+        return self.controller != "hold"
+
+    @property
+    def success(self) -> bool:
+        o = self.outcome
+        return bool(o["lifted_without_slip"] and o["final_deformation_mm"] <= o["damage_limit_mm"])
+
+    @property
+    def time_to_appropriate_s(self) -> float | None:
+        states = np.asarray(self.true_state)
+        if not len(states) or states[-1] != 1:
+            return None
+        bad = np.flatnonzero(states != 1)
+        first = bad[-1] + 1 if len(bad) else 0
+        return float(self.time_s[first] - self.time_s[0])
+
+    @property
+    def agreement(self) -> float | None:
+        pred, true, phase = (np.asarray(x) for x in (self.predicted, self.true_state, self.phase))
+        scored = (pred >= 0) & np.isin(phase, LIFT_PHASES)
+        return float(np.mean(pred[scored] == true[scored])) if scored.any() else None
+
+    def scores(self) -> dict:
+        lat = [x for x in self.latency_ms if not math.isnan(x)]
+        return {"object": self.object, "start": self.start, "controller": self.controller,
+                "success": self.success, "time_to_appropriate_s": self.time_to_appropriate_s,
+                "agreement": self.agreement, "median_latency_ms": float(np.median(lat)) if lat else None,
+                "final_width_mm": self.command_width_mm[-1], "final_force_n": self.command_force_n[-1],
+                "label": LABELS[int(self.outcome["label"])]}
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "scores": self.scores()}
+
+
+def _jpeg(frame: np.ndarray, quality: int | None) -> np.ndarray:
+    """The frame as the dataset stores it: through ``layout.write_image``'s JPEG and back."""
+    if quality is None:
+        return frame
+    buf = io.BytesIO()
+    write_image(buf, frame, quality=quality)
+    buf.seek(0)
+    with Image.open(buf) as im:
+        return np.asarray(im.convert("RGB"))
+
+
+def run_closed_loop(spec, assessor: GraspStateAssessor, controller: Controller, start: str,
+                    config: ExperimentConfig = ExperimentConfig(), trial_config=None) -> TrialTrace:
+    """One trial of ``controller`` from the ``start`` preset on object ``spec``; ``hold`` = no adjustment."""
+    from graspstate.sim.sensors import tactile_to_image
+    from graspstate.sim.trial import GraspSession, TrialConfig
+
+    width, force = config.preset(spec, start)
+    command = controller.reset(width, force)
+    assessor.reset()
+    size = config.camera_size or assessor.preprocess.image_size
+    trace = TrialTrace(spec.name, start, controller.name)
+    with GraspSession(spec, command.width_mm, command.force_n, seed=config.seed, image_size=size,
+                      config=trial_config or TrialConfig()) as session:
+        while not session.done:
+            tick = session.step_camera_tick()
+            pixels = tactile_to_image(tick.tactile)
+            for frame, t in zip(pixels, tick.tactile_times_ms):
+                assessor.push_tactile(_jpeg(frame, config.jpeg_quality), t)
+            decision = assessor.push_visual(_jpeg(tick.frame, config.jpeg_quality), tick.time_ms)
+            state = decision.state if decision is not None else None
+            command = controller.step(state)
+            session.command(command.width_mm, command.force_n)
+            s = tick.state
+            trace.time_s.append((tick.time_ms - session.config.time_base_ms) / 1000.0)
+            trace.command_width_mm.append(command.width_mm)
+            trace.command_force_n.append(command.force_n)
+            trace.gap_mm.append(s.width_mm)
+            trace.predicted.append(-1 if state is None else state)
+            trace.true_state.append(s.state)
+            trace.phase.append(s.phase)
+            trace.latency_ms.append(decision.latency_s * 1000.0 if decision else float("nan"))
+        trace.outcome = session.outcome().as_dict()
+    return trace
+
+
+# ---------------------------------------------------------------------- a trained run
+
+
+@dataclass
+class LoadedRun:
+    """What the closed loop needs from a training run folder."""
+
+    path: Path
+    model: object
+    stats: ChannelStats
+    spec: WindowSpec
+    test_objects: tuple[str, ...]
+
+    def assessor(self) -> GraspStateAssessor:
+        return GraspStateAssessor(self.model, self.stats, self.spec, AssessorConfig(time_units_per_second=1000.0))
+
+
+def load_run(run: Path | str) -> LoadedRun:
+    """Best model, statistics, window spec and held-out objects of a ``graspstate train`` run."""
+    from graspstate.data.splits import Split
+    from graspstate.training.data_setup import SPLIT_FILE, STATS_FILE
+    from graspstate.training.evaluate import load_best_model, load_run_config
+
+    run = Path(run)
+    config = load_run_config(run)
+    for name in (STATS_FILE, SPLIT_FILE):
+        if not (run / name).is_file():
+            raise FileNotFoundError(f"{run / name}: missing; the closed loop needs the run's {name} (written by training)")
+    model = load_best_model(run, config).eval()
+    split = Split.load(run / SPLIT_FILE)
+    return LoadedRun(run, model, ChannelStats.load(run / STATS_FILE), WindowSpec(config.length, config.interval),
+                     tuple(split.test))
+
+
+# ---------------------------------------------------------------------- plots and tables
+
+
+def plot_traces(traces: Sequence[TrialTrace], path: Path | str, title: str) -> Path:
+    """Width, force, predicted and true state against time (solid: adjusted, dashed: not), atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    fig, axes = plt.subplots(4, 1, figsize=(7.5, 7.5), sharex=True)
+    for k, tr in enumerate(traces):
+        style = "-" if tr.adjusted else "--"
+        colour = f"C{k}"
+        label = tr.controller if tr.adjusted else "without adjustment"
+        t = np.asarray(tr.time_s)
+        pred = np.where(np.asarray(tr.predicted) < 0, np.nan, tr.predicted)
+        axes[0].plot(t, tr.command_width_mm, style, color=colour, label=label)
+        axes[1].plot(t, tr.command_force_n, style, color=colour)
+        axes[2].step(t, pred, style, color=colour, where="post")
+        axes[3].step(t, tr.true_state, style, color=colour, where="post")
+    for ax, name in zip(axes, ("width (mm)", "force (N)", "predicted state", "true state")):
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+    for ax in axes[2:]:
+        ax.set_yticks([0, 1, 2])
+        ax.set_yticklabels(["(0) sliding", "(1) appropriate", "(2) excessive"], fontsize=7)
+        ax.set_ylim(-0.3, 2.3)
+    axes[0].legend(fontsize=7, loc="best")
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+def summarise(scores: Iterable[dict]) -> list[dict]:
+    """Per (controller, start): success rate, mean time to appropriate, mean agreement, trials."""
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for row in scores:
+        groups.setdefault((row["controller"], row["start"]), []).append(row)
+    out = []
+    for (controller, start), rows in sorted(groups.items()):
+        times = [r["time_to_appropriate_s"] for r in rows if r["time_to_appropriate_s"] is not None]
+        agree = [r["agreement"] for r in rows if r["agreement"] is not None]
+        out.append({"controller": controller, "start": start, "trials": len(rows),
+                    "success_rate": float(np.mean([r["success"] for r in rows])),
+                    "settled": len(times), "mean_time_to_appropriate_s": float(np.mean(times)) if times else None,
+                    "mean_agreement": float(np.mean(agree)) if agree else None})
+    return out
+
+
+def summary_markdown(summary: Sequence[dict]) -> str:
+    def fmt(v, pct=False):
+        if v is None:
+            return "–"
+        return f"{100 * v:.0f} %" if pct else f"{v:.2f}"
+
+    lines = ["| controller | start | trials | success | settled | time to appropriate (s) | predicted = true |",
+             "|---|---|---|---|---|---|---|"]
+    lines += [f"| {r['controller']} | {r['start']} | {r['trials']} | {fmt(r['success_rate'], True)} | "
+              f"{r['settled']}/{r['trials']} | {fmt(r['mean_time_to_appropriate_s'])} | {fmt(r['mean_agreement'], True)} |"
+              for r in summary]
+    return "\n".join(lines) + "\n"
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+# ---------------------------------------------------------------------- experiments
+
+
+def compare_on_object(run: LoadedRun, spec, start: str, controllers: Sequence[str], out: Path,
+                      config: ExperimentConfig = ExperimentConfig(), trial_config=None) -> list[TrialTrace]:
+    """``hold`` plus each controller from one preset on one object: traces JSON and one PNG."""
+    limits = GripperLimits(force_quantum_n=config.force_quantum_n)
+    assessor = run.assessor()
+    traces = [run_closed_loop(spec, assessor, create_controller(name, limits), start, config, trial_config)
+              for name in ("hold", *[c for c in controllers if c != "hold"])]
+    stem = f"{spec.name}_{start}"
+    plot_traces(traces, out / f"{stem}.png",
+                f"{spec.name}, {start} start (preset {config.preset(spec, start)[0]:.1f} mm, "
+                f"{config.preset(spec, start)[1]:.0f} N)")
+    _atomic_text(out / f"{stem}.json", json.dumps([t.to_dict() for t in traces], indent=1))
+    return traces
+
+
+def run_control(run: Path | str, object_name: str, start: str, controller: str = "adaptive",
+                out: Path | str | None = None, config: ExperimentConfig = ExperimentConfig()) -> dict:
+    """``graspstate control --object``: one object and start, with and without adjustment."""
+    from graspstate.sim.objects import load_catalogue
+
+    loaded = load_run(run)
+    spec = load_catalogue().get(object_name)
+    out = Path(out) if out is not None else loaded.path / "control"
+    traces = compare_on_object(loaded, spec, start, [controller], out, config)
+    return {"png": str(out / f"{spec.name}_{start}.png"), "json": str(out / f"{spec.name}_{start}.json"),
+            "scores": [t.scores() for t in traces]}
+
+
+def run_batch(run: Path | str, objects: Sequence[str] | None = None, starts: Sequence[str] = STARTS,
+              controllers: Sequence[str] = DEFAULT_CONTROLLERS, out: Path | str | None = None,
+              config: ExperimentConfig = ExperimentConfig(), trial_config=None, progress: bool = True,
+              loaded: LoadedRun | None = None) -> dict:
+    """Every held-out object (default: the run's test split) x start x controller, plus ``hold``."""
+    from graspstate.sim.objects import load_catalogue
+
+    loaded = loaded or load_run(run)
+    catalogue = load_catalogue()
+    names = list(objects) if objects else list(loaded.test_objects)
+    if not names:
+        raise ValueError(f"{loaded.path}: the run has no test objects; pass objects explicitly")
+    for s in starts:
+        if s not in STARTS:
+            raise ValueError(f"start must be one of {STARTS}, got {s!r}")
+    specs = [catalogue.get(n) for n in names]
+    out = Path(out) if out is not None else loaded.path / "control"
+    rows, pngs = [], []
+    jobs = [(spec, start) for spec in specs for start in starts]
+    for spec, start in tqdm(jobs, desc="closed loop", unit="preset", disable=not progress):
+        traces = compare_on_object(loaded, spec, start, controllers, out, config, trial_config)
+        rows += [t.scores() for t in traces]
+        pngs.append(str(out / f"{spec.name}_{start}.png"))
+    summary = summarise(rows)
+    result = {"objects": names, "starts": list(starts), "controllers": ["hold", *controllers],
+              "config": asdict(config), "trials": rows, "summary": summary, "pngs": pngs}
+    _atomic_text(out / "batch.json", json.dumps(result, indent=1))
+    _atomic_text(out / "batch.md", "# Closed-loop grasp adjustment\n\n" + summary_markdown(summary))
+    return result

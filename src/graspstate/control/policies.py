@@ -1,0 +1,236 @@
+"""Grasp adjustment controllers: map the assessed grasp state to the next width/force command.
+
+The paper (section IV-C) prints a "rough" rule::
+
+    sliding     -> (w - 1, f + 1)
+    appropriate -> (w, f)
+    excessive   -> (w + 1, f + 1)      # raises force on a crushing grasp: looks like a typo
+
+Both the rule as printed (``paper``) and the corrected reading (``paper-corrected``: excessive ->
+``(w + 1, f - 1)``) exist so the experiments can report what each does. ``adaptive`` is a finer
+controller: steps that halve whenever the state flips between sliding and excessive, a hysteresis
+that acts only on a state confirmed on consecutive ticks, and the gripper's limits. ``hold`` never
+adjusts (the "without adjustment" runs). Every controller clamps to :class:`GripperLimits`
+(RG2: 3-40 N, 0-110 mm) and can quantise force to the older RG2's 2 N steps.
+
+A controller is stateful (the adaptive one remembers past states): call :meth:`reset` at the start
+of every trial, then :meth:`step` once per assessed camera tick; ``step(None)`` (no assessment this
+tick, e.g. the window is still filling) holds the current command.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any, Callable
+
+from graspstate.data.layout import LABELS
+
+SLIDING, APPROPRIATE, EXCESSIVE = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class GripperCommand:
+    """A width (mm) / force (N) command for the parallel gripper."""
+
+    width_mm: float
+    force_n: float
+
+
+@dataclass(frozen=True)
+class GripperLimits:
+    """The gripper's command range; ``force_quantum_n`` = 2.0 models the older RG2's 2 N steps."""
+
+    min_force_n: float = 3.0
+    max_force_n: float = 40.0
+    min_width_mm: float = 0.0
+    max_width_mm: float = 110.0
+    force_quantum_n: float | None = None
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.min_force_n < self.max_force_n:
+            raise ValueError(f"GripperLimits: need 0 <= min_force_n < max_force_n, got {self.min_force_n}, {self.max_force_n}")
+        if not 0 <= self.min_width_mm < self.max_width_mm:
+            raise ValueError(f"GripperLimits: need 0 <= min_width_mm < max_width_mm, got {self.min_width_mm}, {self.max_width_mm}")
+        if self.force_quantum_n is not None and self.force_quantum_n <= 0:
+            raise ValueError(f"GripperLimits.force_quantum_n must be > 0 or None, got {self.force_quantum_n}")
+
+    def clamp(self, width_mm: float, force_n: float) -> GripperCommand:
+        """The nearest command the gripper accepts (force rounded to its quantum, then clamped)."""
+        if not (math.isfinite(width_mm) and math.isfinite(force_n)):
+            raise ValueError(f"gripper command must be finite, got width {width_mm} mm, force {force_n} N")
+        force = force_n
+        if self.force_quantum_n:
+            q = self.force_quantum_n
+            lo, hi = math.ceil(self.min_force_n / q) * q, math.floor(self.max_force_n / q) * q
+            force = min(max(math.floor(force / q + 0.5) * q, lo), hi)  # half up, not to even
+        force = min(max(force, self.min_force_n), self.max_force_n)
+        width = min(max(width_mm, self.min_width_mm), self.max_width_mm)
+        return GripperCommand(float(width), float(force))
+
+
+def _check_state(state: int | None) -> None:
+    if state is not None and state not in (SLIDING, APPROPRIATE, EXCESSIVE):
+        raise ValueError(f"grasp state must be 0 (sliding), 1 (appropriate), 2 (excessive) or None, got {state!r}")
+
+
+class Controller:
+    """Base: keeps the commanded width/force (unquantised target) and clamps every output."""
+
+    name = "base"
+
+    def __init__(self, limits: GripperLimits | None = None):
+        self.limits = limits or GripperLimits()
+        self._width = self._force = float("nan")
+
+    def reset(self, width_mm: float, force_n: float) -> GripperCommand:
+        """Start a trial at the preset grasp; returns the (clamped) first command."""
+        start = self.limits.clamp(width_mm, force_n)
+        self._width = start.width_mm
+        self._force = min(max(force_n, self.limits.min_force_n), self.limits.max_force_n)
+        return self.command
+
+    @property
+    def command(self) -> GripperCommand:
+        if math.isnan(self._width):
+            raise RuntimeError(f"{type(self).__name__}: call reset(width, force) before step()")
+        return self.limits.clamp(self._width, self._force)
+
+    def step(self, state: int | None) -> GripperCommand:
+        """The next command after assessing ``state`` (None = no assessment: hold)."""
+        _check_state(state)
+        self.command  # raises before reset
+        if state is not None:
+            dw, df = self._delta(state)
+            lim = self.limits
+            # the internal target stays inside the limits so it never winds up beyond them
+            self._width = min(max(self._width + dw, lim.min_width_mm), lim.max_width_mm)
+            self._force = min(max(self._force + df, lim.min_force_n), lim.max_force_n)
+        return self.command
+
+    def _delta(self, state: int) -> tuple[float, float]:
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class RuleConfig:
+    """Fixed (width mm, force N) steps per state; defaults are the paper's rule as printed."""
+
+    sliding: tuple[float, float] = (-1.0, 1.0)
+    appropriate: tuple[float, float] = (0.0, 0.0)
+    excessive: tuple[float, float] = (1.0, 1.0)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if len(value) != 2 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in value):
+                raise ValueError(f"RuleConfig.{f.name} must be a finite (width_mm, force_n) pair, got {value!r}")
+            object.__setattr__(self, f.name, (float(value[0]), float(value[1])))
+
+
+class RuleController(Controller):
+    """The paper's rule: a fixed step per assessed state, every tick."""
+
+    def __init__(self, config: RuleConfig | None = None, limits: GripperLimits | None = None, name: str = "rule"):
+        super().__init__(limits)
+        self.config = config or RuleConfig()
+        self.name = name
+
+    def _delta(self, state: int) -> tuple[float, float]:
+        return getattr(self.config, LABELS[state])
+
+
+class HoldController(Controller):
+    """Never adjusts: the paper's "without adjustment" (WoA) runs."""
+
+    name = "hold"
+
+    def _delta(self, state: int) -> tuple[float, float]:
+        return 0.0, 0.0
+
+
+@dataclass(frozen=True)
+class AdaptiveConfig:
+    """The finer controller's knobs.
+
+    ``width_step_mm`` / ``force_step_n``: initial step magnitudes. Each flip between sliding and
+    excessive multiplies them by ``shrink`` (never below the ``min_*`` floors): the grasp is then
+    bracketed, so smaller steps converge instead of oscillating. ``confirm_ticks``: a state must be
+    assessed on that many consecutive ticks before the controller acts (hysteresis against single
+    misclassified windows). Excessive opens the gripper and lowers force (the corrected rule).
+    """
+
+    width_step_mm: float = 2.0
+    force_step_n: float = 2.0
+    shrink: float = 0.5
+    min_width_step_mm: float = 0.25
+    min_force_step_n: float = 0.5
+    confirm_ticks: int = 2
+
+    def __post_init__(self) -> None:
+        for name in ("width_step_mm", "force_step_n", "min_width_step_mm", "min_force_step_n"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"AdaptiveConfig.{name} must be > 0, got {getattr(self, name)}")
+        if not 0 < self.shrink <= 1:
+            raise ValueError(f"AdaptiveConfig.shrink must be in (0, 1], got {self.shrink}")
+        if self.confirm_ticks < 1:
+            raise ValueError(f"AdaptiveConfig.confirm_ticks must be >= 1, got {self.confirm_ticks}")
+
+
+class AdaptiveController(Controller):
+    """Shrinking steps on state flips, hysteresis, gripper limits (see :class:`AdaptiveConfig`)."""
+
+    name = "adaptive"
+
+    def __init__(self, config: AdaptiveConfig | None = None, limits: GripperLimits | None = None):
+        super().__init__(limits)
+        self.config = config or AdaptiveConfig()
+        self._scale = 1.0
+        self._run_state: int | None = None
+        self._run_length = 0
+        self._last_acted: int | None = None
+
+    def reset(self, width_mm: float, force_n: float) -> GripperCommand:
+        self._scale, self._run_state, self._run_length, self._last_acted = 1.0, None, 0, None
+        return super().reset(width_mm, force_n)
+
+    @property
+    def width_step_mm(self) -> float:
+        return max(self.config.width_step_mm * self._scale, self.config.min_width_step_mm)
+
+    @property
+    def force_step_n(self) -> float:
+        return max(self.config.force_step_n * self._scale, self.config.min_force_step_n)
+
+    def _delta(self, state: int) -> tuple[float, float]:
+        self._run_length = self._run_length + 1 if state == self._run_state else 1
+        self._run_state = state
+        if state == APPROPRIATE or self._run_length < self.config.confirm_ticks:
+            return 0.0, 0.0
+        if self._last_acted is not None and self._last_acted != state:
+            self._scale *= self.config.shrink  # sliding <-> excessive: the grasp is bracketed
+        self._last_acted = state
+        dw, df = self.width_step_mm, self.force_step_n
+        return (-dw, df) if state == SLIDING else (dw, -df)
+
+
+CONTROLLERS: dict[str, Callable[..., Controller]] = {
+    "hold": lambda limits=None: HoldController(limits),
+    "paper": lambda limits=None: RuleController(RuleConfig(), limits, name="paper"),
+    "paper-corrected": lambda limits=None: RuleController(
+        RuleConfig(excessive=(1.0, -1.0)), limits, name="paper-corrected"
+    ),
+    "adaptive": lambda limits=None, **kw: AdaptiveController(AdaptiveConfig(**kw), limits),
+}
+
+
+def list_controllers() -> list[str]:
+    return list(CONTROLLERS)
+
+
+def create_controller(name: str, limits: GripperLimits | None = None, **config: Any) -> Controller:
+    """A controller by name: ``hold``, ``paper`` (as printed), ``paper-corrected``, ``adaptive``."""
+    if name not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}: expected one of {list_controllers()}")
+    return CONTROLLERS[name](limits=limits, **config)
+

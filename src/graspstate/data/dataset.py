@@ -1,0 +1,190 @@
+"""The PyTorch dataset of multirate windows: ``(visual f32[3,m,H,W], tactile f32[3,2m,4,4], label)``.
+
+Frames come from the JPGs (decoded per access, the reference's way) or, with ``cache_dir``, from
+the packed uint8 cache. Broken cases are refused with the message ``graspstate validate`` prints,
+or skipped and counted with ``skip_broken=True``; windows without enough tactile frames are
+skipped and counted (never padded).
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+from tqdm import tqdm
+
+from graspstate.data.cache import open_cached
+from graspstate.data.layout import DataFormatError, list_cases
+from graspstate.data.normalize import ChannelStats, compute_stats
+from graspstate.data.sources import CaseSource, JpgCase
+from graspstate.data.splits import Split
+from graspstate.data.windows import WindowSpec, case_windows, resolve_offset
+
+
+@dataclass
+class LoadReport:
+    """What loading skipped or assumed, so nothing is dropped silently."""
+
+    cases: int = 0
+    windows: int = 0
+    skipped_cases: list[tuple[str, str]] = field(default_factory=list)  # (case path, why)
+    skipped_windows: int = 0  # windows with too few tactile frames
+    nominal_time_cases: list[str] = field(default_factory=list)  # time lists absent: 30/60 Hz assumed
+    built_cache_entries: int = 0
+
+    def summary(self) -> str:
+        parts = [f"{self.cases} case(s), {self.windows} window(s)",
+                 f"{len(self.skipped_cases)} broken case(s) skipped",
+                 f"{self.skipped_windows} window(s) skipped for too few tactile frames"]
+        if self.nominal_time_cases:
+            parts.append(f"{len(self.nominal_time_cases)} case(s) without time lists (nominal 30/60 Hz used)")
+        return ", ".join(parts)
+
+
+def to_tensor(frames: np.ndarray, scale: np.ndarray, bias: np.ndarray) -> torch.Tensor:
+    """Channel-first uint8 ``[3, k, H, W]`` → normalised float32 tensor of the same shape."""
+    x = frames.astype(np.float32)
+    x *= scale[:, None, None, None]
+    x += bias[:, None, None, None]
+    return torch.from_numpy(x)
+
+
+class GSAWindowDataset(Dataset):
+    """Windows of every case of ``objects`` (all objects when None) under ``root``.
+
+    ``start_offsets`` (int or ``{object: frames}``) skips each object's approach phase.
+    ``tactile_csv`` is the root of a raw-tactile CSV tree to use instead of the tactile JPGs.
+    ``stats`` normalises per channel (None: values stay in [0, 1]).
+    """
+
+    def __init__(
+        self,
+        root: os.PathLike | str,
+        objects: list[str] | tuple[str, ...] | None = None,
+        spec: WindowSpec = WindowSpec(),
+        image_size: int = 112,
+        stats: ChannelStats | None = None,
+        *,
+        start_offsets: int | Mapping[str, int] | None = None,
+        skip_broken: bool = False,
+        tactile_csv: os.PathLike | str | None = None,
+        cache_dir: os.PathLike | str | None = None,
+        progress: bool = True,
+    ):
+        if not isinstance(image_size, int) or image_size < 1:
+            raise ValueError(f"image_size must be a positive integer, got {image_size!r}")
+        self.root, self.spec, self.image_size = Path(root), spec, image_size
+        self.report = LoadReport()
+        bad_names: list[DataFormatError] = []
+        refs = list_cases(root, list(objects) if objects is not None else None, bad_names=bad_names)
+        for exc in bad_names:
+            if not skip_broken:
+                raise exc
+            self.report.skipped_cases.append((str(exc.path), str(exc)))
+        self.sources: list[CaseSource] = []
+        case_of, vidx, tidx, labels = [], [], [], []
+        for ref in tqdm(refs, desc="loading cases", unit="case", disable=not progress or len(refs) < 20):
+            try:
+                source = self._open(ref, tactile_csv, cache_dir)
+            except DataFormatError as exc:
+                if not skip_broken:
+                    raise
+                self.report.skipped_cases.append((str(ref.path), str(exc)))
+                continue
+            found = case_windows(source.visual_times, source.tactile_times, spec, resolve_offset(start_offsets, ref.object))
+            self.report.skipped_windows += found.skipped
+            if source.nominal_times:
+                self.report.nominal_time_cases.append(ref.key)
+            case_of.append(np.full(len(found), len(self.sources), dtype=np.int64))
+            vidx.append(found.visual)
+            tidx.append(found.tactile)
+            labels.append(np.full(len(found), ref.label, dtype=np.int64))
+            self.sources.append(source)
+        m = spec.length
+        self.window_case = np.concatenate(case_of) if case_of else np.zeros(0, np.int64)
+        self._vidx = np.concatenate(vidx) if vidx else np.zeros((0, m), np.int64)
+        self._tidx = np.concatenate(tidx) if tidx else np.zeros((0, 2 * m), np.int64)
+        self.labels = np.concatenate(labels) if labels else np.zeros(0, np.int64)
+        self.report.cases, self.report.windows = len(self.sources), len(self.labels)
+        if self.report.nominal_time_cases:
+            warnings.warn(f"{root}: {len(self.report.nominal_time_cases)} case(s) have no time lists; "
+                          "nominal 30 Hz camera / 60 Hz tactile time stamps are used", stacklevel=2)
+        self.set_stats(stats)
+
+    def _open(self, ref, tactile_csv, cache_dir) -> CaseSource:
+        if cache_dir is None:
+            return JpgCase(ref, self.image_size, tactile_csv)
+        source, built = open_cached(ref, cache_dir, self.image_size, tactile_csv)
+        self.report.built_cache_entries += built
+        return source
+
+    def set_stats(self, stats: ChannelStats | None) -> None:
+        """Normalise with ``stats`` from now on (None: plain [0, 1] values)."""
+        self.stats = stats
+        s = stats or ChannelStats.identity()
+        self._visual_affine = s.affine("visual")
+        self._tactile_affine = s.affine("tactile")
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    def __getitem__(self, k: int) -> tuple[torch.Tensor, torch.Tensor, int]:
+        if not -len(self) <= k < len(self):
+            raise IndexError(f"window {k} out of range for {len(self)} windows")
+        source = self.sources[self.window_case[k]]
+        visual = to_tensor(source.visual(self._vidx[k]), *self._visual_affine)
+        tactile = to_tensor(source.tactile(self._tidx[k]), *self._tactile_affine)
+        return visual, tactile, int(self.labels[k])
+
+    @property
+    def case_keys(self) -> list[str]:
+        """``object/case`` of each loaded case; ``window_case`` indexes into it."""
+        return [s.ref.key for s in self.sources]
+
+    @property
+    def window_start(self) -> np.ndarray:
+        """Visual index of each window's first frame."""
+        return self._vidx[:, 0].copy()
+
+    def class_counts(self) -> np.ndarray:
+        """Windows per label (sliding, appropriate, excessive)."""
+        return np.bincount(self.labels, minlength=3)
+
+    def compute_stats(self) -> ChannelStats:
+        """Per-channel statistics over every frame of the loaded cases (call on the training split)."""
+        if not self.sources:
+            raise ValueError(f"{self.root}: no cases loaded, cannot compute normalisation statistics")
+        return compute_stats(source.all_frames() for source in self.sources)
+
+
+def build_datasets(
+    root: os.PathLike | str,
+    split: Split,
+    spec: WindowSpec = WindowSpec(),
+    image_size: int = 112,
+    cache_dir: os.PathLike | str | None = None,
+    *,
+    stats: ChannelStats | None = None,
+    **kwargs,
+) -> tuple[GSAWindowDataset, GSAWindowDataset, GSAWindowDataset, ChannelStats]:
+    """Train, validation and test datasets of a split, normalised with training-split statistics.
+
+    ``stats`` given (e.g. loaded next to a checkpoint) is used as is instead of recomputing.
+    Other keyword arguments (``start_offsets``, ``skip_broken``, ``tactile_csv``, ``progress``)
+    go to every :class:`GSAWindowDataset`.
+    """
+    def make(objects):
+        return GSAWindowDataset(root, objects, spec, image_size, cache_dir=cache_dir, **kwargs)
+
+    train = make(split.train)
+    stats = stats or train.compute_stats()
+    datasets = [train, make(split.val), make(split.test)]
+    for ds in datasets:
+        ds.set_stats(stats)
+    return datasets[0], datasets[1], datasets[2], stats

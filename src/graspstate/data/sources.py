@@ -1,0 +1,99 @@
+"""Frame sources for one case: decode-on-demand from the JPGs (the reference's way, and the
+baseline of the cache benchmark). The packed cache (:mod:`graspstate.data.cache`) offers the same
+interface from memory-mapped arrays.
+
+Every source returns frames channel-first (``[3, k, H, W]``, the layout of the model input, so
+serving a window is one contiguous conversion) with visual frames already resized to the model's
+square image size through :func:`load_visual`, so the JPG path and the cache yield identical arrays.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+from PIL import Image
+
+from graspstate.data.layout import (
+    TACTILE_DIR,
+    VISUAL_DIR,
+    TAXEL_GRID,
+    CaseRef,
+    case_csv_path,
+    case_time_stamps,
+    read_image,
+    read_tactile_csv,
+)
+from graspstate.data.validate import CaseCheck, check_case
+
+
+class CaseSource(Protocol):
+    """What a dataset needs from a case: time stamps and frames by index."""
+
+    ref: CaseRef
+    visual_times: np.ndarray
+    tactile_times: np.ndarray
+    nominal_times: bool
+
+    def visual(self, idx: np.ndarray) -> np.ndarray: ...  # uint8 [3, k, S, S]
+
+    def tactile(self, idx: np.ndarray) -> np.ndarray: ...  # uint8 [3, k, 4, 4]
+
+    def all_frames(self) -> tuple[np.ndarray, np.ndarray]: ...  # every frame, channel-first
+
+
+def channel_first(frames: np.ndarray) -> np.ndarray:
+    """``[k, H, W, 3]`` → contiguous ``[3, k, H, W]``."""
+    return np.ascontiguousarray(np.moveaxis(frames, -1, 0))
+
+
+def resize_frame(frame: np.ndarray, size: int) -> np.ndarray:
+    """A uint8 [H, W, 3] frame as [size, size, 3] (bilinear), untouched when already that size."""
+    if frame.shape[:2] == (size, size):
+        return frame
+    return np.asarray(Image.fromarray(frame).resize((size, size), Image.BILINEAR))
+
+
+def load_visual(path: Path, size: int) -> np.ndarray:
+    """Decode a camera JPG and resize it to the model's square image size."""
+    return resize_frame(read_image(path), size)
+
+
+def checked_case(ref: CaseRef, tactile_csv: os.PathLike | str | None) -> CaseCheck:
+    """Structural check of a case for loading (headers only); raises ``BrokenCaseError``."""
+    check = check_case(ref.path, decode=False, tactile_csv=tactile_csv, require_visual=True)
+    check.raise_if_broken()
+    return check
+
+
+class JpgCase:
+    """Decodes the JPGs of the requested frames on every access (no state besides file names)."""
+
+    def __init__(self, ref: CaseRef, image_size: int, tactile_csv: os.PathLike | str | None = None,
+                 check: CaseCheck | None = None):
+        check = check or checked_case(ref, tactile_csv)
+        self.ref, self.image_size = ref, image_size
+        self._visual_files = [ref.path / VISUAL_DIR / f"{i}.jpg" for i in range(check.visual.count)]
+        self._tactile_frames: np.ndarray | None = None
+        self._tactile_files: list[Path] = []
+        if check.tactile_source == "csv":
+            csv = read_tactile_csv(case_csv_path(ref.path, tactile_csv))
+            self._tactile_frames, tactile_times = csv.frames_uint8(), csv.times
+        else:
+            self._tactile_files = [ref.path / TACTILE_DIR / f"{i}.jpg" for i in range(check.tactile.count)]
+            tactile_times = check.tactile.times
+        self.visual_times, self.tactile_times, self.nominal_times = case_time_stamps(
+            check.visual.times, check.visual.count, tactile_times, check.tactile.count)
+
+    def visual(self, idx: np.ndarray) -> np.ndarray:
+        return channel_first(np.stack([load_visual(self._visual_files[i], self.image_size) for i in idx]))
+
+    def tactile(self, idx: np.ndarray) -> np.ndarray:
+        if self._tactile_frames is not None:
+            return channel_first(self._tactile_frames[idx])
+        return channel_first(np.stack([read_image(self._tactile_files[i], TAXEL_GRID) for i in idx]))
+
+    def all_frames(self) -> tuple[np.ndarray, np.ndarray]:
+        return (self.visual(np.arange(len(self.visual_times))), self.tactile(np.arange(len(self.tactile_times))))

@@ -1,0 +1,187 @@
+"""Measured model costs: parameters, FLOPs (PyTorch's FLOP counter), latency, throughput, matmul rate.
+
+FLOPs are counted on the ``meta`` device, so even a 650 M-parameter variant is costed without
+allocating its weights. Times are medians of repeated calls after warm-up, in inference mode.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+from tqdm import tqdm
+
+from graspstate.models.layers import GraspStateModel
+from graspstate.models.registry import create_model, list_models
+
+
+def count_parameters(model: torch.nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+def count_parameters_of(name: str, **config: Any) -> int:
+    """Parameters of a registered model, built on the meta device (no memory, no init cost)."""
+    with torch.device("meta"):
+        return count_parameters(create_model(name, **config))
+
+
+def count_flops(model: GraspStateModel, batch_size: int = 1) -> int:
+    """FLOPs of one forward pass at ``batch_size``, as PyTorch's FlopCounterMode counts them.
+
+    The counter counts matmuls and convolutions (2 FLOPs per multiply-add), not element-wise ops.
+    """
+    with torch.device("meta"):
+        skeleton = create_model(**model.config)
+    skeleton.eval()
+    visual, tactile = skeleton.example_inputs(batch_size, device="meta")
+    with FlopCounterMode(display=False) as counter, torch.no_grad():
+        skeleton(visual, tactile)
+    return int(counter.get_total_flops())
+
+
+def flops_per_sample(name: str, **config: Any) -> int:
+    with torch.device("meta"):
+        model = create_model(name, **config)
+    return count_flops(model, batch_size=1)
+
+
+def median_seconds(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
+    """Median wall time of ``fn()`` over ``repeats`` calls after ``warmup`` calls (GPU-synchronised)."""
+    if repeats < 1:
+        raise ValueError(f"repeats: expected >= 1, received {repeats}")
+    sync = torch.cuda.synchronize if torch.cuda.is_available() else (lambda: None)
+    for _ in range(warmup):
+        fn()
+    sync()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        sync()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def forward_seconds(model: GraspStateModel, batch_size: int, repeats: int, warmup: int = 2) -> float:
+    """Median seconds of one inference forward pass at ``batch_size`` on the model's device."""
+    was_training = model.training
+    model.eval()
+    generator = torch.Generator().manual_seed(0)
+    visual, tactile = model.example_inputs(batch_size, generator=generator)
+    try:
+        with torch.inference_mode():
+            return median_seconds(lambda: model(visual, tactile), repeats, warmup)
+    finally:
+        model.train(was_training)
+
+
+def matmul_flop_rate(sizes: Sequence[int] = (1024, 2048, 3072), repeats: int = 5, device: str = "cpu") -> float:
+    """This machine's dense fp32 matmul rate (FLOP/s): the best median over square sizes."""
+    best = 0.0
+    for n in sizes:
+        a = torch.randn(n, n, device=device)
+        b = torch.randn(n, n, device=device)
+        seconds = median_seconds(lambda: torch.mm(a, b), repeats, warmup=2)
+        best = max(best, 2.0 * n**3 / seconds)
+    return best
+
+
+@dataclass
+class ModelProfile:
+    name: str
+    config: dict[str, Any]
+    parameters: int
+    flops_per_sample: int
+    latency_b1_s: float | None  # None when timing was skipped
+    throughput_b8: float | None  # samples per second at batch 8
+
+
+def profile_model(
+    name: str, repeats: int = 5, timing: bool = True, device: str = "cpu", **config: Any
+) -> ModelProfile:
+    """Parameters and FLOPs of a registered model, and (optionally) its latency and throughput."""
+    with torch.device("meta"):
+        skeleton = create_model(name, **config)
+    profile = ModelProfile(
+        name=name,
+        config=skeleton.config,
+        parameters=count_parameters(skeleton),
+        flops_per_sample=count_flops(skeleton, batch_size=1),
+        latency_b1_s=None,
+        throughput_b8=None,
+    )
+    if timing:
+        model = create_model(name, **config).to(device)
+        profile.latency_b1_s = forward_seconds(model, 1, repeats)
+        profile.throughput_b8 = 8 / forward_seconds(model, 8, repeats)
+    return profile
+
+
+def profile_all(
+    names: Sequence[str] | None = None, repeats: int = 5, timing: bool = True, device: str = "cpu", **config: Any
+) -> list[ModelProfile]:
+    """Profile every registered model (or ``names``), with the common ``config`` options.
+
+    An option a family does not support (e.g. ``modality='visual'`` for late fusion) raises.
+    """
+    names = list(names) if names else list_models()
+    return [
+        profile_model(n, repeats=repeats, timing=timing, device=device, **config)
+        for n in tqdm(names, desc="profiling models", unit="model", leave=False)
+    ]
+
+
+def _millions(value: int) -> str:
+    return f"{value / 1e6:.2f} M"
+
+
+def format_table(profiles: Sequence[ModelProfile]) -> str:
+    """Fixed-width table: params, GFLOPs per sample, batch-1 latency (ms), batch-8 throughput."""
+    header = ("model", "params", "GFLOPs/sample", "latency b1 (ms)", "throughput b8 (samples/s)")
+    rows = [header]
+    for p in profiles:
+        rows.append(
+            (
+                p.name,
+                _millions(p.parameters),
+                f"{p.flops_per_sample / 1e9:.3f}",
+                "-" if p.latency_b1_s is None else f"{p.latency_b1_s * 1e3:.2f}",
+                "-" if p.throughput_b8 is None else f"{p.throughput_b8:.1f}",
+            )
+        )
+    widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
+    lines = ["  ".join(cell.ljust(w) if i == 0 else cell.rjust(w) for i, (cell, w) in enumerate(zip(r, widths))) for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def print_models(
+    names: Sequence[str] | None = None, repeats: int = 5, timing: bool = True, device: str = "cpu", **config: Any
+) -> int:
+    """``graspstate models``: print the cost table of every registered model; 0 on success.
+
+    Families that do not support the requested options (say, late fusion with one modality) are
+    left out of the table with a note rather than failing the whole command.
+    """
+    from graspstate.models.registry import build_config
+
+    names = list(names) if names else list_models()
+    usable, skipped = [], []
+    for name in names:
+        try:
+            build_config(name, **config)
+            usable.append(name)
+        except ValueError as exc:
+            skipped.append(f"{name}: {exc}")
+    if not usable:
+        raise ValueError("no model accepts these options:\n  " + "\n  ".join(skipped))
+    if timing:
+        print(f"timing on {device} with {torch.get_num_threads()} threads, median of {repeats} runs", flush=True)
+    print(format_table(profile_all(usable, repeats=repeats, timing=timing, device=device, **config)))
+    for note in skipped:
+        print(f"skipped {note}")
+    return 0

@@ -1,0 +1,315 @@
+"""The dataset generator: calibrate each object, plan balanced presets, run trials in parallel,
+write the GSA layout (atomically, resumable) and a manifest of presets and outcomes.
+
+Balancing (the paper picked widths/forces "to balance the number of routines with different
+labels"): a short force sweep per object (no rendering) finds its slip force (least force that lifts
+without slip) and damage force (force whose squeeze reaches the damage limit). Each planned trial
+aims at one label and draws its preset from that label's region, using two mechanisms so that
+neither force nor width alone gives the label away:
+
+* force-limited (fingers commanded well inside the object): force below the slip force -> sliding,
+  between the two -> appropriate, above the damage force -> excessive;
+* width-limited (target width stops the fingers first): width just inside the object -> a weak grip
+  (sliding) even at high force, or a squeeze short of the damage limit (appropriate) at high force.
+
+The label written is always the one the physics produced. Trial seeds and presets are a pure
+function of (seed, object, trial index), so an interrupted run resumes by skipping the planned
+trials whose case folder (any label) exists; the manifest is rebuilt from the case folders.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import multiprocessing as mp
+import os
+import tempfile
+import zlib
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from graspstate.data.layout import CaseName, format_width, write_case
+from graspstate.sim.objects import Catalogue, ObjectSpec, load_catalogue
+from graspstate.sim.scene import MAX_FORCE_N, MAX_WIDTH_MM, MIN_FORCE_N
+from graspstate.sim.trial import (
+    APPROPRIATE, EXCESSIVE, SLIDING, TrialConfig, TrialOutcome, run_trial,
+)
+
+CALIBRATION_FORCES = (3.0, 5.0, 8.0, 11.0, 15.0, 20.0, 27.0, 40.0)
+MANIFEST_JSON, MANIFEST_CSV, CALIBRATION_JSON = "manifest.json", "manifest.csv", "calibration.json"
+OUTCOME_EXTRA = "trial_outcome"  # per-case .npy: label, max slip, peak/final deformation, limit, lift, seed
+OUTCOME_FIELDS = ("label", "max_slip_mm", "peak_deformation_mm", "final_deformation_mm",
+                  "damage_limit_mm", "final_object_lift_mm", "seed")
+MANIFEST_COLUMNS = ("object", "trial", "case", "seed", "width_mm", "force_n", "target_label", "mechanism",
+                    "label", "max_slip_mm", "peak_deformation_mm", "final_deformation_mm",
+                    "damage_limit_mm", "final_object_lift_mm", "held_out")
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write to a temporary file beside ``path`` and rename it into place."""
+    fd, tmp = tempfile.mkstemp(prefix=f".tmp-{path.name}-", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def trial_seed(seed: int, object_name: str, index: int) -> int:
+    """A per-trial seed that depends only on the run seed, the object and the trial index."""
+    return int(np.random.SeedSequence([seed, zlib.crc32(object_name.encode()), index]).generate_state(1)[0])
+
+
+# ------------------------------------------------------------------ calibration
+
+@dataclass(frozen=True)
+class Calibration:
+    """Where an object's labels change along the force axis (force-limited grasp)."""
+
+    object: str
+    slip_force_n: float  # least force with no slip above it
+    damage_force_n: float  # force whose peak squeeze reaches the damage limit
+    stiffness_n_per_mm: float  # slope of force over peak squeeze
+    forces: tuple[float, ...]
+    max_slip_mm: tuple[float, ...]
+    peak_deformation_mm: tuple[float, ...]
+
+    @classmethod
+    def from_sweep(cls, spec: ObjectSpec, forces, outcomes: list[TrialOutcome], config: TrialConfig) -> "Calibration":
+        forces = np.asarray(forces, float)
+        slip = np.array([o.max_slip_mm for o in outcomes])
+        deform = np.array([o.peak_deformation_mm for o in outcomes])
+        slipping = slip > config.slip_threshold_mm
+        if slipping.all():
+            slip_force = MAX_FORCE_N + 1.0
+        elif not slipping.any():
+            slip_force = MIN_FORCE_N
+        else:
+            last = int(np.nonzero(slipping)[0].max())
+            slip_force = float(forces[last + 1] if last + 1 < len(forces) else MAX_FORCE_N + 1.0)
+            slip_force = 0.5 * (forces[last] + slip_force) if last + 1 < len(forces) else slip_force
+        order = np.argsort(forces)
+        deform_sorted = np.maximum.accumulate(deform[order])
+        damage_force = float(np.interp(spec.damage_limit_mm, deform_sorted, forces[order],
+                                       left=MIN_FORCE_N, right=MAX_FORCE_N + 1.0))
+        stiffness = float(np.polyfit(deform[order], forces[order], 1)[0])
+        return cls(spec.name, float(slip_force), damage_force, max(stiffness, 0.05), tuple(forces.tolist()),
+                   tuple(slip.tolist()), tuple(deform.tolist()))
+
+
+def _calibration_job(job: tuple[ObjectSpec, float, int, TrialConfig]) -> TrialOutcome:
+    spec, force, seed, config = job
+    return run_trial(spec, 0.0, force, seed=seed, config=config, render=False).outcome
+
+
+# ------------------------------------------------------------------ planning
+
+@dataclass(frozen=True)
+class PlannedTrial:
+    object: str
+    index: int
+    seed: int
+    width_mm: float
+    force_n: int
+    target_label: int
+    mechanism: str  # "force" (force-limited) or "width" (width-limited)
+
+
+def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int) -> list[PlannedTrial]:
+    """Presets for ``n_trials`` trials aiming at sliding / appropriate / excessive in turn."""
+    w0, k = spec.width_mm, cal.stiffness_n_per_mm
+    f_slip, f_dmg = cal.slip_force_n, cal.damage_force_n
+    lo_f, hi_f = MIN_FORCE_N, MAX_FORCE_N
+    if not (lo_f < f_slip < f_dmg < hi_f):
+        raise ValueError(
+            f"object {spec.name!r}: calibrated slip force {f_slip:.1f} N and damage force {f_dmg:.1f} N do not "
+            f"leave room for all three labels inside {lo_f:g}-{hi_f:g} N; tune its catalogue entry")
+    used: set[tuple[str, int]] = set()
+    plans = []
+    for i in range(n_trials):
+        target = (SLIDING, APPROPRIATE, EXCESSIVE)[i % 3]
+        rng = np.random.default_rng(trial_seed(seed, spec.name, 10_000 + i))
+        for _attempt in range(200):
+            mech = "width" if rng.random() < 0.35 and target != EXCESSIVE else "force"
+            if target == SLIDING and mech == "force":
+                force = rng.uniform(lo_f, max(lo_f + 0.5, 0.85 * f_slip))
+            elif target == SLIDING:  # grip too loose: target width just inside the object
+                force = rng.uniform(f_slip, hi_f)
+            elif target == APPROPRIATE and mech == "force":
+                force = rng.uniform(1.15 * f_slip + 0.5, max(1.15 * f_slip + 1.0, 0.9 * f_dmg))
+            elif target == APPROPRIATE:  # high force, but the width stops the squeeze short of damage
+                force = rng.uniform(1.2 * f_dmg, hi_f)
+            else:
+                force = rng.uniform(1.12 * f_dmg + 0.5, hi_f)
+            force = int(np.clip(round(force), lo_f, hi_f))
+            if mech == "force":
+                squeeze = force / k
+                width = rng.uniform(max(0.0, w0 - 1.6 * squeeze - 15.0), max(0.0, w0 - 1.3 * squeeze - 3.0))
+            elif target == SLIDING:
+                width = w0 - rng.uniform(0.3, 1.5)
+            else:
+                lo_d, hi_d = 1.4 * f_slip / k + 1.0, 0.8 * spec.damage_limit_mm
+                width = w0 - rng.uniform(lo_d, max(lo_d, hi_d))
+            width = float(np.clip(round(width, 2), 0.0, MAX_WIDTH_MM))
+            key = (format_width(width), force)
+            if key not in used:
+                used.add(key)
+                break
+        else:
+            raise RuntimeError(f"object {spec.name!r}: could not draw {n_trials} distinct presets")
+        plans.append(PlannedTrial(spec.name, i, trial_seed(seed, spec.name, i), width, force, target, mech))
+    return plans
+
+
+def existing_case(root: Path, plan: PlannedTrial) -> Path | None:
+    """The case folder of a planned trial if it was already written (whatever its label)."""
+    for label in (SLIDING, APPROPRIATE, EXCESSIVE):
+        p = root / plan.object / str(CaseName(plan.width_mm, plan.force_n, label))
+        if p.is_dir():
+            return p
+    return None
+
+
+# ------------------------------------------------------------------ running
+
+@dataclass(frozen=True)
+class GenerateOptions:
+    """What ``simulate`` makes; validated so a bad CLI value fails before any work starts."""
+
+    trials_per_object: int = 60
+    seed: int = 0
+    workers: int = 1
+    image_size: int = 112
+    held_out: tuple[str, ...] | None = None  # None: the catalogue's default split
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.trials_per_object < 1:
+            raise ValueError(f"trials_per_object must be >= 1, got {self.trials_per_object}")
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        if not 8 <= self.image_size <= 1024:
+            raise ValueError(f"image_size must be 8-1024, got {self.image_size}")
+
+
+def _trial_job(job: tuple[Path, ObjectSpec, PlannedTrial, int, TrialConfig]) -> dict:
+    root, spec, plan, image_size, config = job
+    result = run_trial(spec, plan.width_mm, plan.force_n, seed=plan.seed, image_size=image_size, config=config)
+    o = result.outcome
+    result.recording.extras[OUTCOME_EXTRA] = np.array([getattr(o, f) for f in OUTCOME_FIELDS[:-1]] + [plan.seed], np.float64)
+    write_case(root, spec.name, CaseName(plan.width_mm, plan.force_n, o.label), result.recording)
+    return _row(plan, o.as_dict(), str(CaseName(plan.width_mm, plan.force_n, o.label)))
+
+
+def _row(plan: PlannedTrial, outcome: dict, case: str) -> dict:
+    row = {"object": plan.object, "trial": plan.index, "case": case, "seed": plan.seed,
+           "width_mm": plan.width_mm, "force_n": plan.force_n, "target_label": plan.target_label,
+           "mechanism": plan.mechanism}
+    row.update({k: outcome[k] for k in OUTCOME_FIELDS[:-1]})
+    row["label"] = int(row["label"])
+    return row
+
+
+def _row_from_disk(plan: PlannedTrial, folder: Path) -> dict:
+    values = np.load(folder / f"{OUTCOME_EXTRA}.npy")
+    outcome = dict(zip(OUTCOME_FIELDS, values.tolist()))
+    return _row(plan, outcome, folder.name)
+
+
+def _pool_map(fn, jobs: list, workers: int, desc: str, progress: bool):
+    """Yield fn(job) results as they finish: in-process for one worker, else spawned processes."""
+    bar = tqdm(total=len(jobs), desc=desc, disable=not progress, unit="trial")
+    try:
+        if workers == 1 or len(jobs) <= 1:
+            for job in jobs:
+                yield fn(job)
+                bar.update()
+            return
+        ctx = mp.get_context("spawn")  # fresh processes: no inherited OpenGL or MuJoCo state
+        with ctx.Pool(min(workers, len(jobs))) as pool:
+            for result in pool.imap_unordered(fn, jobs):
+                yield result
+                bar.update()
+    finally:
+        bar.close()
+
+
+def calibrate_objects(root: Path, specs: list[ObjectSpec], opts: GenerateOptions, config: TrialConfig) -> dict[str, Calibration]:
+    """Force sweeps of the objects not yet calibrated under ``root`` (cached in calibration.json)."""
+    path = root / CALIBRATION_JSON
+    key = {"seed": opts.seed, "config": asdict(config), "forces": list(CALIBRATION_FORCES)}
+    cached = json.loads(path.read_text()) if path.exists() else {}
+    cals = {}
+    todo = []
+    for spec in specs:
+        entry = cached.get(spec.name)
+        if entry and entry.get("key") == key and entry.get("spec") == asdict(spec):
+            cals[spec.name] = Calibration(**{k: tuple(v) if isinstance(v, list) else v for k, v in entry["calibration"].items()})
+        else:
+            todo.append(spec)
+    jobs = [(s, f, trial_seed(opts.seed, s.name, 1_000_000 + j), config) for s in todo for j, f in enumerate(CALIBRATION_FORCES)]
+    outcomes = list(_pool_map(_calibration_job_indexed, list(enumerate(jobs)), opts.workers, "calibrate", opts.progress))
+    outcomes.sort(key=lambda t: t[0])
+    n = len(CALIBRATION_FORCES)
+    for i, spec in enumerate(todo):
+        sweep = [o for _, o in outcomes[i * n:(i + 1) * n]]
+        cals[spec.name] = Calibration.from_sweep(spec, CALIBRATION_FORCES, sweep, config)
+        cached[spec.name] = {"key": key, "spec": asdict(spec), "calibration": asdict(cals[spec.name])}
+    if todo:
+        atomic_write_text(path, json.dumps(cached, indent=1))
+    return cals
+
+
+def _calibration_job_indexed(item: tuple[int, tuple]) -> tuple[int, TrialOutcome]:
+    i, job = item
+    return i, _calibration_job(job)
+
+
+def write_manifest(root: Path, rows: list[dict], split: dict, calibration: dict[str, Calibration]) -> None:
+    """manifest.json (rows + split + calibration) and manifest.csv (rows), both atomically."""
+    rows = sorted(rows, key=lambda r: (r["object"], r["trial"]))
+    held = set(split["test"])
+    for r in rows:
+        r["held_out"] = r["object"] in held
+    doc = {"split": split, "calibration": {k: asdict(v) for k, v in calibration.items()}, "trials": rows}
+    atomic_write_text(root / MANIFEST_JSON, json.dumps(doc, indent=1))
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(MANIFEST_COLUMNS), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(root / MANIFEST_CSV, buf.getvalue())
+
+
+def simulate(out: os.PathLike | str, objects: list[str] | None = None, options: GenerateOptions = GenerateOptions(),
+             config: TrialConfig = TrialConfig(), catalogue: Catalogue | None = None) -> list[dict]:
+    """Generate (or resume) a simulated GSA dataset under ``out``; returns the manifest rows."""
+    root = Path(out)
+    root.mkdir(parents=True, exist_ok=True)
+    catalogue = catalogue or load_catalogue()
+    specs = catalogue.select(objects)
+    held = list(catalogue.held_out if options.held_out is None else options.held_out)
+    for name in held:
+        catalogue.get(name)  # unknown held-out names fail here, naming the catalogue's objects
+    split = {"train": [n for n in catalogue.objects if n not in held], "test": held}
+    cals = calibrate_objects(root, specs, options, config)
+    plans = [p for s in specs for p in plan_object(s, cals[s.name], options.trials_per_object, options.seed)]
+    by_name = {s.name: s for s in specs}
+    rows, todo = [], []
+    for p in plans:
+        folder = existing_case(root, p)
+        if folder is not None and (folder / f"{OUTCOME_EXTRA}.npy").exists():
+            rows.append(_row_from_disk(p, folder))
+        else:
+            todo.append((root, by_name[p.object], p, options.image_size, config))
+    write_manifest(root, rows, split, cals)
+    for i, row in enumerate(_pool_map(_trial_job, todo, options.workers, "simulate", options.progress)):
+        rows.append(row)
+        if i % 10 == 9 or i == len(todo) - 1:
+            write_manifest(root, rows, split, cals)
+    return sorted(rows, key=lambda r: (r["object"], r["trial"]))

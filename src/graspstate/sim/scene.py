@@ -1,0 +1,152 @@
+"""MJCF for the simulated rig: a parallel-jaw gripper with the OnRobot RG2's range on a lift stage,
+a wrist camera, a 4x4 taxel pad on the left finger, and one deformable (flex) object on a table.
+
+Physics choices (DESIGN.md §5): the object is a ``flexcomp`` with ``dof="trilinear"`` and linear
+elasticity, stepped with ``integrator="discrete"`` at 1 ms; elliptic friction cones with a high
+``impratio`` keep MuJoCo's soft-contact creep far below the slip threshold. The fingers are
+position servos whose ``forcerange`` is the commanded force limit, which is how the RG2 behaves:
+it drives to the target width and stalls at the force limit when the object is in the way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from graspstate.sim.objects import ObjectSpec
+
+# The OnRobot RG2's range (DESIGN.md §5).
+MIN_WIDTH_MM, MAX_WIDTH_MM = 0.0, 110.0
+MIN_FORCE_N, MAX_FORCE_N = 3.0, 40.0
+
+PAD_HALF_MM = (4.0, 12.0, 12.0)  # pad box half sizes: thickness (x), width (y), height (z)
+FLEX_RADIUS_MM = 1.0  # collision radius of the flex vertices
+VERTEX_PITCH_MM = (12.0, 12.0, 8.0)  # target spacing of the flex vertices (finer in height: taxel rows)
+# 1/360 s: the 30 Hz camera (every 12 steps) and the 60 Hz pad, sampled half a period out of phase
+# (every 6 steps from step 3), land exactly on steps; the trilinear flex is stable at this step.
+TIMESTEP_S = 1.0 / 360.0
+FINGER_KP, FINGER_KV = 5000.0, 60.0  # finger servo gains (N/m, N s/m)
+LIFT_KP, LIFT_KV = 2.0e5, 4.0e3
+
+
+def clamp_command(width_mm: float, force_n: float) -> tuple[float, float]:
+    """The RG2 accepts 0-110 mm and 3-40 N; out-of-range commands are clamped, as the real one does."""
+    return (float(np.clip(width_mm, MIN_WIDTH_MM, MAX_WIDTH_MM)), float(np.clip(force_n, MIN_FORCE_N, MAX_FORCE_N)))
+
+
+@dataclass(frozen=True)
+class SceneVariation:
+    """Per-trial randomisation drawn from the trial's seed (so labels are not a function of presets alone)."""
+
+    offset_mm: tuple[float, float] = (0.0, 0.0)  # object centre offset in x (grasp axis) and y
+    yaw_deg: float = 0.0
+    friction_scale: float = 1.0
+    mass_scale: float = 1.0
+    young_scale: float = 1.0
+    light_offset: tuple[float, float] = (0.0, 0.0)
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator) -> "SceneVariation":
+        return cls(
+            offset_mm=(float(rng.uniform(-2, 2)), float(rng.uniform(-3, 3))),
+            yaw_deg=float(rng.uniform(-4, 4)),
+            friction_scale=float(rng.uniform(0.92, 1.08)),
+            mass_scale=float(rng.uniform(0.95, 1.05)),
+            young_scale=float(rng.uniform(0.93, 1.07)),
+            light_offset=(float(rng.uniform(-0.2, 0.2)), float(rng.uniform(-0.2, 0.2))),
+        )
+
+
+def _fmt(*values: float) -> str:
+    return " ".join(f"{v:.6g}" for v in values)
+
+
+def grasp_height_m(spec: ObjectSpec) -> float:
+    """Height of the pad centres: the object's mid-height, but no higher than 40 mm for tall objects."""
+    return min(spec.size_mm[2] / 2.0, 40.0) / 1000.0 + FLEX_RADIUS_MM / 1000.0
+
+
+def build_mjcf(spec: ObjectSpec, variation: SceneVariation = SceneVariation(), image_size: int = 112,
+               start_gap_mm: float = MAX_WIDTH_MM) -> str:
+    """The MJCF text of the rig holding ``spec``; the fingers start ``start_gap_mm`` apart."""
+    sx, sy, sz = (s / 1000.0 for s in spec.size_mm)
+    counts = [max(4, int(round(s * 1000.0 / p)) + 1) for s, p in zip((sx, sy, sz), VERTEX_PITCH_MM)]
+    spacing = [s / (c - 1) for s, c in zip((sx, sy, sz), counts)]
+    r = FLEX_RADIUS_MM / 1000.0
+    oz = sz / 2.0 + r + 0.0005
+    ox, oy = (v / 1000.0 for v in variation.offset_mm)
+    pt, pw, ph = (v / 1000.0 for v in PAD_HALF_MM)
+    zc = grasp_height_m(spec)
+    open_half = MAX_WIDTH_MM / 2000.0
+    q0 = (MAX_WIDTH_MM - float(np.clip(start_gap_mm, MIN_WIDTH_MM, MAX_WIDTH_MM))) / 2000.0
+    young = spec.young_pa * variation.young_scale
+    friction = spec.friction * variation.friction_scale
+    mass = spec.mass_kg * variation.mass_scale
+    shape = {"box": "box", "cylinder": "cylinder", "ellipsoid": "ellipsoid"}[spec.shape]
+    lx, ly = variation.light_offset
+    return f"""
+<mujoco model="graspstate_rig_{spec.name}">
+  <compiler autolimits="true"/>
+  <option timestep="{TIMESTEP_S:.10g}" integrator="discrete" cone="elliptic" impratio="10" gravity="0 0 -9.81"/>
+  <visual>
+    <quality shadowsize="0" offsamples="0"/>
+    <global offwidth="{max(image_size, 64)}" offheight="{max(image_size, 64)}"/>
+    <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5"/>
+  </visual>
+  <asset>
+    <texture name="obj_tex" type="2d" builtin="checker" rgb1="{_fmt(*spec.rgb1)}" rgb2="{_fmt(*spec.rgb2)}" width="64" height="64"/>
+    <material name="obj_mat" texture="obj_tex" texrepeat="3 3"/>
+    <texture name="table_tex" type="2d" builtin="flat" rgb1="0.55 0.5 0.45" width="8" height="8"/>
+    <material name="table_mat" texture="table_tex"/>
+  </asset>
+  <worldbody>
+    <light pos="{_fmt(lx, ly - 0.3, 0.6)}" dir="{_fmt(-lx, 0.3 - ly, -0.6)}" diffuse="0.6 0.6 0.6"/>
+    <geom name="table" type="plane" size="0.4 0.4 0.01" material="table_mat"/>
+    <body name="stage" pos="0 0 {zc:.6g}" gravcomp="1">
+      <joint name="lift" type="slide" axis="0 0 1"/>
+      <geom name="palm" type="box" size="0.07 0.015 0.012" pos="0 0 {ph + 0.075:.6g}" mass="0.4" rgba="0.25 0.25 0.28 1" contype="0" conaffinity="0"/>
+      <camera name="wrist" pos="0 -0.095 0.06" xyaxes="1 0 0 0 0.06 0.095" fovy="55"/>
+      <body name="finger_left" pos="{-open_half - pt:.6g} 0 0" gravcomp="1">
+        <joint name="finger_left" type="slide" axis="1 0 0" range="0 {open_half:.6g}"/>
+        <geom name="pad_left" type="box" size="{_fmt(pt, pw, ph)}" mass="0.08" rgba="0.15 0.15 0.15 1" friction="0.1 0.005 0.0001"/>
+        <geom name="link_left" type="box" size="{_fmt(pt * 0.8, pw * 0.7, 0.04)}" pos="{-pt * 0.2:.6g} 0 {ph + 0.04:.6g}" mass="0.02" rgba="0.6 0.6 0.62 1" contype="0" conaffinity="0"/>
+      </body>
+      <body name="finger_right" pos="{open_half + pt:.6g} 0 0" gravcomp="1">
+        <joint name="finger_right" type="slide" axis="-1 0 0" range="0 {open_half:.6g}"/>
+        <geom name="pad_right" type="box" size="{_fmt(pt, pw, ph)}" mass="0.08" rgba="0.35 0.35 0.35 1" friction="0.1 0.005 0.0001"/>
+        <geom name="link_right" type="box" size="{_fmt(pt * 0.8, pw * 0.7, 0.04)}" pos="{pt * 0.2:.6g} 0 {ph + 0.04:.6g}" mass="0.02" rgba="0.6 0.6 0.62 1" contype="0" conaffinity="0"/>
+      </body>
+    </body>
+    <flexcomp name="object" type="{shape}" dim="3" dof="trilinear" count="{counts[0]} {counts[1]} {counts[2]}"
+              spacing="{_fmt(*spacing)}" radius="{r:.6g}" mass="{mass:.6g}" material="obj_mat"
+              pos="{_fmt(ox, oy, oz)}" euler="0 0 {variation.yaw_deg:.6g}">
+      <elasticity young="{young:.6g}" poisson="{spec.poisson:.6g}" damping="{spec.damping:.6g}"/>
+      <contact selfcollide="none" condim="3" priority="1" friction="{friction:.6g} 0.005 0.0001" solref="0.005 1"/>
+    </flexcomp>
+  </worldbody>
+  <actuator>
+    <position name="finger_left" joint="finger_left" kp="{FINGER_KP:g}" kv="{FINGER_KV:g}" forcerange="-40 40" ctrlrange="0 {open_half:.6g}"/>
+    <position name="finger_right" joint="finger_right" kp="{FINGER_KP:g}" kv="{FINGER_KV:g}" forcerange="-40 40" ctrlrange="0 {open_half:.6g}"/>
+    <position name="lift" joint="lift" kp="{LIFT_KP:g}" kv="{LIFT_KV:g}"/>
+  </actuator>
+  <keyframe>
+    <key name="start" qpos="0 {q0:.6g} {q0:.6g} {' '.join(['0'] * 24)}" ctrl="{q0:.6g} {q0:.6g} 0"/>
+  </keyframe>
+</mujoco>
+"""
+
+
+def width_to_joint(width_mm: float) -> float:
+    """Finger joint position (m, each finger) for an opening of ``width_mm`` between the pads."""
+    return (MAX_WIDTH_MM - width_mm) / 2000.0
+
+
+def joint_to_width(q_left: float, q_right: float) -> float:
+    return MAX_WIDTH_MM - 1000.0 * (q_left + q_right)
+
+
+__all__ = [
+    "MIN_WIDTH_MM", "MAX_WIDTH_MM", "MIN_FORCE_N", "MAX_FORCE_N", "PAD_HALF_MM", "SceneVariation",
+    "build_mjcf", "clamp_command", "width_to_joint", "joint_to_width", "grasp_height_m",
+]

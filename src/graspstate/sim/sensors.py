@@ -1,0 +1,175 @@
+"""The simulated rig's two sensors: the 4x4 three-axis taxel pad and the offscreen wrist camera.
+
+Taxels: MuJoCo's touch-grid plugin reads nothing on flex contacts (DESIGN.md §5), so the pad's
+reading is built from ``mj_contactForce`` over the pad's contact points. Each contact's force is
+spread over the taxels with a Gaussian kernel (the elastomer cover of a uSkin spreads a point load
+over neighbouring taxels), so a contact's share is preserved and the total equals the contact force.
+
+Tactile image (the GSA layout's 4x4 RGB JPG, R, G, B = x, y, z), fixed scaling::
+
+    R = 128 + 127 * shear_x / TACTILE_SHEAR_FULL_SCALE_N     (x: along the pad, horizontal)
+    G = 128 + 127 * shear_y / TACTILE_SHEAR_FULL_SCALE_N     (y: along the pad, vertical, up > 0)
+    B = 255 * normal / TACTILE_NORMAL_FULL_SCALE_N           (z: pressing into the pad > 0)
+
+clipped to 0-255 and rounded; forces are per taxel in newtons.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import mujoco
+import numpy as np
+
+from graspstate.sim.scene import PAD_HALF_MM
+
+TACTILE_NORMAL_FULL_SCALE_N = 6.0
+TACTILE_SHEAR_FULL_SCALE_N = 1.0
+TAXEL_ROWS = TAXEL_COLS = 4
+SPREAD_SIGMA_TAXELS = 0.6  # Gaussian spread of a point load, in taxel pitches
+
+
+class TaxelPad:
+    """Bins the contact forces on one pad geom into a [4, 4, 3] array (shear x, shear y, normal) in N.
+
+    Row 0 is the top row of the pad, column 0 the -y edge; taxels are numbered row by row.
+    """
+
+    def __init__(self, model: mujoco.MjModel, geom_name: str, inward_axis: float = 1.0,
+                 noise_n: float = 0.0, rng: np.random.Generator | None = None):
+        self.model = model
+        self.geom_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, geom_name)
+        if self.geom_id < 0:
+            raise ValueError(f"the scene has no geom named {geom_name!r} for the taxel pad")
+        self.inward = float(inward_axis)  # +1: the pad's local +x points at the object
+        half_w, half_h = PAD_HALF_MM[1] / 1000.0, PAD_HALF_MM[2] / 1000.0
+        pitch_u, pitch_v = 2 * half_w / TAXEL_COLS, 2 * half_h / TAXEL_ROWS
+        self._centres_u = -half_w + pitch_u * (np.arange(TAXEL_COLS) + 0.5)
+        self._centres_v = half_h - pitch_v * (np.arange(TAXEL_ROWS) + 0.5)  # row 0 at the top
+        self._sigma = SPREAD_SIGMA_TAXELS * 0.5 * (pitch_u + pitch_v)
+        self.noise_n = float(noise_n)
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self._f6 = np.zeros(6)
+
+    def contact_forces(self, data: mujoco.MjData) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(pad-local position, pad-local force on the pad) for every contact touching the pad."""
+        rot = data.geom_xmat[self.geom_id].reshape(3, 3)
+        centre = data.geom_xpos[self.geom_id]
+        out = []
+        for i in range(data.ncon):
+            c = data.contact[i]
+            if c.geom[0] != self.geom_id and c.geom[1] != self.geom_id:
+                continue
+            mujoco.mj_contactForce(self.model, data, i, self._f6)
+            on_geom2 = c.frame.reshape(3, 3).T @ self._f6[:3]  # world frame, acting on geom2
+            on_pad = on_geom2 if c.geom[1] == self.geom_id else -on_geom2
+            out.append((rot.T @ (c.pos - centre), rot.T @ on_pad))
+        return out
+
+    def read(self, data: mujoco.MjData) -> np.ndarray:
+        """The pad's reading now: float32 [4, 4, 3] = (shear x, shear y, normal) per taxel, in N."""
+        forces = np.zeros((TAXEL_ROWS, TAXEL_COLS, 3))
+        for pos, f in self.contact_forces(data):
+            du = (self._centres_u - pos[1]) ** 2
+            dv = (self._centres_v - pos[2]) ** 2
+            w = np.exp(-(dv[:, None] + du[None, :]) / (2 * self._sigma**2))
+            w /= w.sum()
+            # normal: the object pushes the pad outwards, i.e. against its inward axis
+            forces += w[..., None] * np.array([f[1], f[2], -self.inward * f[0]])
+        if self.noise_n > 0:
+            forces += self.rng.normal(0.0, self.noise_n, forces.shape)
+        return forces.astype(np.float32)
+
+
+def tactile_to_image(forces: np.ndarray) -> np.ndarray:
+    """Taxel forces [..., 4, 4, 3] (N) -> the GSA tactile pixels (uint8, R, G, B = x, y, z)."""
+    f = np.asarray(forces, dtype=np.float64)
+    px = np.empty(f.shape)
+    px[..., :2] = 128.0 + 127.0 * f[..., :2] / TACTILE_SHEAR_FULL_SCALE_N
+    px[..., 2] = 255.0 * f[..., 2] / TACTILE_NORMAL_FULL_SCALE_N
+    return np.clip(np.rint(px), 0, 255).astype(np.uint8)
+
+
+def image_to_tactile(pixels: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`tactile_to_image` (up to rounding and clipping), in N."""
+    p = np.asarray(pixels, dtype=np.float32)
+    out = np.empty(p.shape, dtype=np.float32)
+    out[..., :2] = (p[..., :2] - 128.0) * TACTILE_SHEAR_FULL_SCALE_N / 127.0
+    out[..., 2] = p[..., 2] * TACTILE_NORMAL_FULL_SCALE_N / 255.0
+    return out
+
+
+# ---------------------------------------------------------------- offscreen camera
+
+class RenderingUnavailable(RuntimeError):
+    """No offscreen OpenGL backend works; the message says how to choose one with MUJOCO_GL."""
+
+
+_BACKEND: type | None = None
+
+
+def _import_backend(name: str) -> type:
+    if name == "egl":
+        from mujoco.egl import GLContext
+    elif name == "osmesa":
+        if os.environ.get("PYOPENGL_PLATFORM", "osmesa") != "osmesa":
+            # PyOpenGL binds its platform on first import: re-bind it for OSMesa
+            os.environ["PYOPENGL_PLATFORM"] = "osmesa"
+            for mod in [m for m in sys.modules if m == "OpenGL" or m.startswith("OpenGL.")]:
+                del sys.modules[mod]
+            sys.modules.pop("mujoco.osmesa", None)
+        from mujoco.osmesa import GLContext
+    elif name == "glfw":
+        from mujoco.glfw import GLContext
+    else:
+        raise RenderingUnavailable(f"MUJOCO_GL={name!r} is not supported here: use egl or osmesa")
+    ctx = GLContext(8, 8)  # prove the backend works before handing it to the renderer
+    ctx.make_current()
+    ctx.free()
+    return GLContext
+
+
+def gl_backend() -> type:
+    """The OpenGL context class: MUJOCO_GL when set, else EGL with OSMesa as the fallback."""
+    global _BACKEND
+    if _BACKEND is not None:
+        return _BACKEND
+    requested = os.environ.get("MUJOCO_GL", "").strip().lower()
+    candidates = [requested] if requested else ["egl", "osmesa"]
+    errors = []
+    for name in candidates:
+        try:
+            _BACKEND = _import_backend(name)
+            break
+        except RenderingUnavailable:
+            raise
+        except Exception as exc:  # noqa: BLE001 - every backend failure is reported below
+            errors.append(f"{name}: {type(exc).__name__}: {exc}")
+    else:
+        raise RenderingUnavailable(
+            "no offscreen OpenGL backend for the wrist camera (tried " + "; ".join(errors) + "). "
+            "Set MUJOCO_GL=egl (needs libEGL, e.g. Mesa) or MUJOCO_GL=osmesa (needs libOSMesa)."
+        )
+    from mujoco.rendering.classic import gl_context  # the module Renderer reads its context class from
+
+    gl_context.GLContext = _BACKEND
+    return _BACKEND
+
+
+class WristCamera:
+    """Offscreen RGB renderer of the gripper's wrist camera (shadows/multisampling off for speed)."""
+
+    def __init__(self, model: mujoco.MjModel, size: int, camera: str = "wrist"):
+        if not 8 <= int(size) <= 1024:
+            raise ValueError(f"image size {size} outside 8-1024 pixels")
+        gl_backend()
+        self.camera = camera
+        self.renderer = mujoco.Renderer(model, int(size), int(size))
+
+    def render(self, data: mujoco.MjData) -> np.ndarray:
+        self.renderer.update_scene(data, camera=self.camera)
+        return self.renderer.render().copy()
+
+    def close(self) -> None:
+        self.renderer.close()

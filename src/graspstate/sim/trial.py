@@ -1,0 +1,393 @@
+"""One grasp trial on the simulated rig, and the steppable session the closed loop drives.
+
+Protocol (the paper's, DESIGN.md §5): the fingers start a few mm outside the object, close at the
+preset width with the preset force limit, squeeze, lift 20 mm at 10 mm/s, hold. The camera is
+sampled at 30 Hz and the pad at 60 Hz (half a tactile period out of phase, so every 5-frame visual
+window holds exactly 10 tactile frames). Everything goes through :class:`GraspSession`, so a
+recorded trial and a closed-loop run share one physics code path.
+
+Labels come from the physics: *sliding* if the object slips relative to the fingers by more than
+``slip_threshold_mm`` during lift/hold (a drop is a large slip), else *excessive* if the squeeze ever
+exceeded the object's damage limit, else *appropriate*.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+
+import mujoco
+import numpy as np
+import yaml
+
+from graspstate.data.layout import CaseName, CaseRecording
+from graspstate.sim.objects import ObjectSpec
+from graspstate.sim.scene import (
+    MAX_WIDTH_MM, SceneVariation, build_mjcf, clamp_command, joint_to_width, width_to_joint,
+)
+from graspstate.sim.sensors import TaxelPad, WristCamera, tactile_to_image
+
+SLIDING, APPROPRIATE, EXCESSIVE = 0, 1, 2
+PHASES = ("approach", "close", "lift", "hold")
+# Columns of ``state_per_visual_frame`` (one row per visual frame) and of GraspState.as_row().
+STATE_COLUMNS = (
+    "time_ms", "phase", "state", "width_mm", "deformation_mm", "slip_mm", "slip_speed_mm_s",
+    "object_lift_mm", "stage_lift_mm", "normal_force_n", "command_width_mm", "command_force_n",
+    "in_contact",
+)
+
+
+@dataclass(frozen=True)
+class TrialConfig:
+    """Timing of the protocol and the labelling thresholds (loadable from YAML)."""
+
+    approach_margin_mm: float = 8.0  # fingers start this much wider than the object
+    close_start_s: float = 0.1  # idle before closing: the sensors read the empty grasp first
+    close_speed_mm_s: float = 120.0  # rate of the width set-point (RG2-like)
+    lift_start_s: float = 0.45
+    lift_mm: float = 20.0
+    lift_speed_mm_s: float = 10.0
+    hold_s: float = 0.2
+    camera_hz: float = 30.0
+    tactile_hz: float = 60.0
+    slip_threshold_mm: float = 3.0  # relative slip that makes a trial "sliding" (15 % of the lift)
+    slip_speed_threshold_mm_s: float = 4.0  # instantaneous slip speed that makes a frame "sliding"
+    tactile_noise_n: float = 0.01  # Gaussian noise per taxel axis
+    time_base_ms: float = 1.5645566e12  # epoch-ms style time stamps start here (a real-data era)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
+                raise ValueError(f"TrialConfig.{f.name}={value!r}: expected a finite number >= 0")
+        for name in ("close_speed_mm_s", "lift_speed_mm_s", "camera_hz", "tactile_hz", "slip_threshold_mm"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"TrialConfig.{name} must be > 0")
+        if self.lift_start_s <= self.close_start_s:
+            raise ValueError("TrialConfig.lift_start_s must come after close_start_s")
+        if self.tactile_hz < self.camera_hz:
+            raise ValueError("TrialConfig.tactile_hz must be >= camera_hz")
+
+    @property
+    def lift_end_s(self) -> float:
+        return self.lift_start_s + self.lift_mm / self.lift_speed_mm_s
+
+    @property
+    def duration_s(self) -> float:
+        return self.lift_end_s + self.hold_s
+
+    @classmethod
+    def from_yaml(cls, path) -> "TrialConfig":
+        raw = yaml.safe_load(open(path)) or {}
+        unknown = sorted(set(raw) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ValueError(f"{path}: unknown TrialConfig field(s) {unknown}")
+        return cls(**{k: float(v) for k, v in raw.items()})
+
+
+@dataclass(frozen=True)
+class GraspState:
+    """The true state of the rig at one instant (what the closed loop is scored against)."""
+
+    time_ms: float
+    phase: int  # index into PHASES
+    state: int  # instantaneous label: 0 sliding, 1 appropriate, 2 excessive
+    width_mm: float  # gap between the pads
+    deformation_mm: float  # loss of the object's width along the grasp axis
+    slip_mm: float  # how far the object has fallen behind the fingers since the lift began
+    slip_speed_mm_s: float
+    object_lift_mm: float
+    stage_lift_mm: float
+    normal_force_n: float  # summed normal force on the taxel pad
+    command_width_mm: float
+    command_force_n: float
+    in_contact: bool  # both pads touch the object
+
+    def as_row(self) -> np.ndarray:
+        return np.array([float(getattr(self, c)) for c in STATE_COLUMNS], dtype=np.float64)
+
+
+@dataclass
+class Tick:
+    """One camera tick: the new frame (None when rendering is off) and the tactile frames since the last."""
+
+    frame: np.ndarray | None
+    time_ms: float
+    tactile: np.ndarray  # float32 [n, 4, 4, 3] N (shear x, shear y, normal)
+    tactile_times_ms: np.ndarray  # float64 [n]
+    state: GraspState
+
+
+@dataclass(frozen=True)
+class TrialOutcome:
+    """Summary of a finished (or running) session, and its physics label."""
+
+    label: int
+    lifted_without_slip: bool
+    max_slip_mm: float
+    peak_deformation_mm: float
+    final_deformation_mm: float
+    damage_limit_mm: float
+    final_object_lift_mm: float
+
+    @property
+    def damaged(self) -> bool:
+        return self.peak_deformation_mm > self.damage_limit_mm
+
+    def as_dict(self) -> dict:
+        return {**asdict(self), "damaged": self.damaged}
+
+
+def label_from_physics(max_slip_mm: float, peak_deformation_mm: float, damage_limit_mm: float,
+                       config: TrialConfig) -> int:
+    if max_slip_mm > config.slip_threshold_mm:
+        return SLIDING
+    if peak_deformation_mm > damage_limit_mm:
+        return EXCESSIVE
+    return APPROPRIATE
+
+
+class GraspSession:
+    """A steppable grasp: reset at a preset width/force, advance one camera tick at a time.
+
+    ``command(width_mm, force_n)`` changes the grip at any time (clamped to the RG2's 0-110 mm and
+    3-40 N); the width set-point moves at ``close_speed_mm_s``, the force limit applies at once.
+    """
+
+    def __init__(self, spec: ObjectSpec, width_mm: float, force_n: float, seed: int = 0,
+                 image_size: int = 112, config: TrialConfig = TrialConfig(), render: bool = True):
+        self.spec, self.config, self.seed = spec, config, int(seed)
+        rng = np.random.default_rng(self.seed)
+        self.variation = SceneVariation.draw(rng)
+        self._start_gap = min(MAX_WIDTH_MM, spec.width_mm + config.approach_margin_mm)
+        self.model = mujoco.MjModel.from_xml_string(
+            build_mjcf(spec, self.variation, image_size, start_gap_mm=self._start_gap))
+        self.data = mujoco.MjData(self.model)
+        mujoco.mj_resetDataKeyframe(self.model, self.data, 0)
+        mujoco.mj_forward(self.model, self.data)
+        m = self.model
+        self._act = {n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in ("finger_left", "finger_right", "lift")}
+        self._qadr = {n: m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)] for n in ("finger_left", "finger_right", "lift")}
+        self._pad_right = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "pad_right")
+        self.pad = TaxelPad(m, "pad_left", inward_axis=1.0, noise_n=config.tactile_noise_n, rng=rng)
+        self.camera = WristCamera(m, image_size) if render else None
+        self.image_size = int(image_size)
+
+        dt_ms = 1000.0 * m.opt.timestep
+        self._dt_ms = dt_ms
+        self._total_steps = int(round(config.duration_s * 1000.0 / dt_ms))
+        n_cam = int(np.floor(config.duration_s * config.camera_hz + 1e-9)) + 1
+        self._camera_steps = np.rint(np.arange(n_cam) * 1000.0 / config.camera_hz / dt_ms).astype(int)
+        tac_t = (np.arange(int(config.duration_s * config.tactile_hz) + 1) + 0.5) * 1000.0 / config.tactile_hz
+        tac = np.rint(tac_t / dt_ms).astype(int)
+        self._tactile_steps = tac[tac <= self._camera_steps[-1]]
+        self._next_camera = 0
+        self._next_tactile = 0
+        self._step = 0
+
+        self.command_width_mm, self.command_force_n = clamp_command(width_mm, force_n)
+        self.preset = (self.command_width_mm, self.command_force_n)
+        self._width_setpoint = self._start_gap
+        self._apply_force_limit()
+        self._rest_extent = self._object_extent_x()
+        self._rest_z = self._object_z()
+        self._lift_ref: tuple[float, float] | None = None
+        self._slip_hist: list[tuple[float, float]] = []
+        self.max_slip_mm = 0.0
+        self.peak_deformation_mm = 0.0
+        self._last_state: GraspState | None = None
+
+    # ------------------------------------------------------------------ commands
+    def command(self, width_mm: float, force_n: float) -> None:
+        """New target width and force limit (clamped to the gripper's range)."""
+        self.command_width_mm, self.command_force_n = clamp_command(width_mm, force_n)
+        self._apply_force_limit()
+
+    def _apply_force_limit(self) -> None:
+        for name in ("finger_left", "finger_right"):
+            self.model.actuator_forcerange[self._act[name]] = (-self.command_force_n, self.command_force_n)
+
+    # ------------------------------------------------------------------ measurements
+    def _object_extent_x(self) -> float:
+        x = self.data.flexvert_xpos[:, 0]
+        return 1000.0 * float(x.max() - x.min())
+
+    def _object_z(self) -> float:
+        return 1000.0 * float(self.data.flexvert_xpos[:, 2].mean())
+
+    def _gap_mm(self) -> float:
+        q = self.data.qpos
+        return joint_to_width(q[self._qadr["finger_left"]], q[self._qadr["finger_right"]])
+
+    def _stage_mm(self) -> float:
+        return 1000.0 * float(self.data.qpos[self._qadr["lift"]])
+
+    def _touching(self, geom_id: int) -> bool:
+        geoms = self.data.contact.geom[: self.data.ncon]
+        return bool(np.any(geoms == geom_id))
+
+    @property
+    def time_s(self) -> float:
+        return self._step * self._dt_ms / 1000.0
+
+    @property
+    def done(self) -> bool:
+        return self._next_camera >= len(self._camera_steps)
+
+    @property
+    def phase(self) -> int:
+        t, c = self.time_s, self.config
+        if t < c.close_start_s:
+            return 0
+        if t < c.lift_start_s:
+            return 1
+        return 2 if t < c.lift_end_s else 3
+
+    # ------------------------------------------------------------------ stepping
+    def _set_points(self) -> None:
+        c, t = self.config, self.time_s
+        if t >= c.close_start_s:
+            step = c.close_speed_mm_s * self._dt_ms / 1000.0
+            self._width_setpoint += float(np.clip(self.command_width_mm - self._width_setpoint, -step, step))
+        q = width_to_joint(self._width_setpoint)
+        self.data.ctrl[self._act["finger_left"]] = q
+        self.data.ctrl[self._act["finger_right"]] = q
+        lift = float(np.clip((t - c.lift_start_s) * c.lift_speed_mm_s, 0.0, c.lift_mm))
+        self.data.ctrl[self._act["lift"]] = lift / 1000.0
+
+    def _track(self) -> None:
+        """Slip and deformation bookkeeping (called at every sensor sample)."""
+        deformation = max(0.0, self._rest_extent - self._object_extent_x())
+        self.peak_deformation_mm = max(self.peak_deformation_mm, deformation)
+        if self.time_s >= self.config.lift_start_s:
+            if self._lift_ref is None:
+                self._lift_ref = (self._stage_mm(), self._object_z())
+            slip = (self._stage_mm() - self._lift_ref[0]) - (self._object_z() - self._lift_ref[1])
+            self.max_slip_mm = max(self.max_slip_mm, slip)
+            self._slip_hist.append((self.time_s, slip))
+
+    def _state(self, normal_force: float) -> GraspState:
+        c = self.config
+        deformation = max(0.0, self._rest_extent - self._object_extent_x())
+        slip = self._slip_hist[-1][1] if self._slip_hist else 0.0
+        speed = 0.0
+        if len(self._slip_hist) >= 2:
+            t_now = self._slip_hist[-1][0]
+            old = next(((t, s) for t, s in self._slip_hist if t >= t_now - 0.1), self._slip_hist[0])
+            if t_now > old[0]:
+                speed = (slip - old[1]) / (t_now - old[0])
+        in_contact = self._touching(self.pad.geom_id) and self._touching(self._pad_right)
+        lifting = self.time_s >= c.lift_start_s
+        if lifting and (speed > c.slip_speed_threshold_mm_s or not in_contact):
+            state = SLIDING
+        elif deformation > self.spec.damage_limit_mm:
+            state = EXCESSIVE
+        else:
+            state = APPROPRIATE
+        return GraspState(
+            time_ms=c.time_base_ms + self._step * self._dt_ms, phase=self.phase, state=state,
+            width_mm=self._gap_mm(), deformation_mm=deformation, slip_mm=slip, slip_speed_mm_s=speed,
+            object_lift_mm=self._object_z() - self._rest_z, stage_lift_mm=self._stage_mm(),
+            normal_force_n=normal_force, command_width_mm=self.command_width_mm,
+            command_force_n=self.command_force_n, in_contact=in_contact,
+        )
+
+    def step_camera_tick(self) -> Tick:
+        """Advance to the next camera frame; returns it with the tactile frames sampled on the way."""
+        if self.done:
+            raise RuntimeError("the session is done: no camera ticks left")
+        target = self._camera_steps[self._next_camera]
+        readings, times = [], []
+        while True:
+            while self._next_tactile < len(self._tactile_steps) and self._tactile_steps[self._next_tactile] == self._step:
+                self._track()
+                readings.append(self.pad.read(self.data))
+                times.append(self.config.time_base_ms + self._step * self._dt_ms)
+                self._next_tactile += 1
+            if self._step >= target:
+                break
+            self._set_points()
+            mujoco.mj_step(self.model, self.data)
+            self._step += 1
+        self._track()
+        reading = readings[-1] if readings else self.pad.read(self.data)
+        frame = self.camera.render(self.data) if self.camera is not None else None
+        self._next_camera += 1
+        self._last_state = self._state(float(reading[..., 2].sum()))
+        tactile = np.stack(readings) if readings else np.zeros((0, 4, 4, 3), np.float32)
+        return Tick(frame, self._last_state.time_ms, tactile, np.asarray(times, np.float64), self._last_state)
+
+    @property
+    def state(self) -> GraspState | None:
+        """The true state at the last camera tick (None before the first tick)."""
+        return self._last_state
+
+    def outcome(self) -> TrialOutcome:
+        final_def = max(0.0, self._rest_extent - self._object_extent_x())
+        label = label_from_physics(self.max_slip_mm, self.peak_deformation_mm, self.spec.damage_limit_mm, self.config)
+        return TrialOutcome(
+            label=label, lifted_without_slip=self.max_slip_mm <= self.config.slip_threshold_mm,
+            max_slip_mm=self.max_slip_mm, peak_deformation_mm=self.peak_deformation_mm,
+            final_deformation_mm=final_def, damage_limit_mm=self.spec.damage_limit_mm,
+            final_object_lift_mm=self._object_z() - self._rest_z,
+        )
+
+    def close(self) -> None:
+        if self.camera is not None:
+            self.camera.close()
+            self.camera = None
+
+    def __enter__(self) -> "GraspSession":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+@dataclass
+class TrialResult:
+    """A finished trial: the GSA recording (with ground truth in ``extras``) and its physics label."""
+
+    object_name: str
+    width_mm: float
+    force_n: float
+    seed: int
+    outcome: TrialOutcome
+    recording: CaseRecording | None
+    states: list[GraspState] = field(default_factory=list)
+
+    @property
+    def label(self) -> int:
+        return self.outcome.label
+
+    @property
+    def case_name(self) -> CaseName:
+        return CaseName(round(self.width_mm, 2), int(round(self.force_n)), self.label)
+
+
+def run_trial(spec: ObjectSpec, width_mm: float, force_n: float, seed: int = 0, image_size: int = 112,
+              config: TrialConfig = TrialConfig(), render: bool = True) -> TrialResult:
+    """Run the fixed-preset protocol through a :class:`GraspSession` and record both sensors.
+
+    With ``render=False`` no frames are made and ``recording`` is None (used for calibration).
+    """
+    frames, vtimes, tactile, ttimes, states = [], [], [], [], []
+    with GraspSession(spec, width_mm, force_n, seed, image_size, config, render) as session:
+        while not session.done:
+            tick = session.step_camera_tick()
+            frames.append(tick.frame)
+            vtimes.append(tick.time_ms)
+            tactile.extend(tick.tactile)
+            ttimes.extend(tick.tactile_times_ms)
+            states.append(tick.state)
+        outcome = session.outcome()
+        width, force = session.preset
+    recording = None
+    if render:
+        forces = np.stack(tactile).astype(np.float32)
+        recording = CaseRecording(
+            visual=np.stack(frames), visual_times=np.asarray(vtimes, np.float64),
+            tactile=tactile_to_image(forces), tactile_times=np.asarray(ttimes, np.float64),
+            extras={"tactile_forces": forces,
+                    "state_per_visual_frame": np.stack([s.as_row() for s in states])},
+        )
+    return TrialResult(spec.name, width, force, int(seed), outcome, recording, states)

@@ -1,0 +1,136 @@
+"""Atomic training checkpoints: ``last`` (everything needed to resume bit-exactly) and ``best``.
+
+``last`` is one ``torch.save`` file holding the model and optimizer state, the grad scaler, the
+RNG states of torch / CUDA / numpy / Python, the position in the epoch (epoch index and batches
+already done), the early-stopping state and the metric history, plus a small JSON sidecar that
+says where it stands (so tools and tests can watch progress without unpickling). ``best`` is the
+model folder written by ``models.checkpoint.save_model`` (safetensors + config), swapped in as a
+whole so a reader never sees half of it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import torch
+
+LAST_FILE, LAST_INFO, BEST_DIR = "last.pt", "last.json", "best"
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
+class CheckpointMismatchError(ValueError):
+    """A checkpoint was written for a different model or run configuration than the current one."""
+
+
+def atomic_write_bytes_via(path: Path, write) -> Path:
+    """Call ``write(tmp_path)`` on a temporary name in the same folder, then rename over ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp's 0600 would hide run files from other users
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def atomic_write_text(path: Path, text: str) -> Path:
+    return atomic_write_bytes_via(path, lambda tmp: tmp.write_text(text))
+
+
+def capture_rng() -> dict[str, Any]:
+    """RNG states that training consumes (dropout, shuffles): restored on resume."""
+    state = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def restore_rng(state: Mapping[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy"])
+    random.setstate(state["python"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def config_differences(saved: Mapping[str, Any], current: Mapping[str, Any]) -> list[str]:
+    """``key: saved -> current`` for every key whose value differs (missing keys included)."""
+    keys = sorted(set(saved) | set(current))
+    return [f"{k}: {saved.get(k, '<absent>')!r} -> {current.get(k, '<absent>')!r}"
+            for k in keys if saved.get(k, "<absent>") != current.get(k, "<absent>")]
+
+
+def check_model_config(saved: Mapping[str, Any], current: Mapping[str, Any], where: Path | str) -> None:
+    """Refuse to load weights written for another architecture, naming what differs."""
+    diffs = config_differences(_jsonable(saved), _jsonable(current))
+    if diffs:
+        raise CheckpointMismatchError(
+            f"{where}: checkpoint was written for a different model configuration ({'; '.join(diffs)})"
+        )
+
+
+def _jsonable(d: Mapping[str, Any]) -> dict:
+    """Tuples and lists compare equal after a JSON round trip, as they do once saved."""
+    return json.loads(json.dumps(dict(d), default=str))
+
+
+def save_last(folder: Path, state: dict[str, Any]) -> Path:
+    """Write the resume state atomically, then its sidecar (epoch, step, done)."""
+    folder = Path(folder)
+    path = atomic_write_bytes_via(folder / LAST_FILE, lambda tmp: torch.save(state, tmp))
+    info = {k: state[k] for k in ("epoch", "step", "done", "global_step") if k in state}
+    atomic_write_text(folder / LAST_INFO, json.dumps(info) + "\n")
+    return path
+
+
+def load_last(folder: Path, model_config: Mapping[str, Any]) -> dict[str, Any]:
+    """Read ``last``; the model configuration must match the one being resumed."""
+    path = Path(folder) / LAST_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no 'last' checkpoint to resume from")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as err:  # a truncated or foreign file
+        raise CheckpointMismatchError(f"{path}: not a readable training checkpoint ({err})") from err
+    for key in ("model", "optimizer", "model_config", "epoch", "step", "rng"):
+        if key not in state:
+            raise CheckpointMismatchError(f"{path}: not a training checkpoint (missing {key!r})")
+    check_model_config(state["model_config"], model_config, path)
+    return state
+
+
+def save_best(folder: Path, model: torch.nn.Module) -> Path:
+    """Write the model folder under a temporary name and swap it in place of ``best``."""
+    from graspstate.models.checkpoint import save_model
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    target = folder / BEST_DIR
+    tmp = Path(tempfile.mkdtemp(prefix=f".{BEST_DIR}.", dir=folder))
+    try:
+        os.chmod(tmp, 0o777 & ~_UMASK)
+        save_model(model, tmp)
+        old = None
+        if target.exists():
+            old = folder / f".{BEST_DIR}.old-{os.getpid()}"
+            os.replace(target, old)
+        os.replace(tmp, target)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return target

@@ -1,0 +1,84 @@
+"""From a :class:`TrainConfig` to the three datasets of a run (and the model options it implies).
+
+A new run draws its split by object with ``data.splits.make_split`` and computes normalisation
+statistics on the training split; a run folder that already has ``split.json`` / ``stats.json``
+(a resumed or evaluated run) reuses them, so the same objects and the same normalisation apply.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from torch import nn
+from torch.utils.data import Dataset, Subset
+
+from graspstate.training.config import ConfigError, TrainConfig
+from graspstate.training.loop import DatasetError, RunData, dataset_labels
+
+SPLIT_FILE, STATS_FILE = "split.json", "stats.json"
+
+
+def model_options(config: TrainConfig) -> dict[str, Any]:
+    """``create_model`` options: ``model_config`` plus the window length and image size of the run."""
+    implied = {"seq_len": config.length, "image_size": config.image_size}
+    for key, value in implied.items():
+        if key in config.model_config and config.model_config[key] != value:
+            source = "length" if key == "seq_len" else key
+            raise ConfigError(f"model_config.{key}={config.model_config[key]!r} contradicts {source}={value!r}; "
+                              f"set {source} only (the model follows the data)")
+    options = {**config.model_config, **implied}
+    options.pop("name", None)
+    return options
+
+
+def default_model_factory(config: TrainConfig) -> nn.Module:
+    from graspstate.models.registry import create_model
+
+    return create_model(config.model, **model_options(config))
+
+
+def stratified_fraction(ds: Dataset, fraction: float, seed: int) -> Dataset:
+    """A seeded subset keeping ``fraction`` of each class's windows (at least one per class present)."""
+    if fraction >= 1.0:
+        return ds
+    labels = dataset_labels(ds)
+    rng = np.random.default_rng(seed)
+    keep = []
+    for label in np.unique(labels):
+        members = np.flatnonzero(labels == label)
+        keep.append(rng.choice(members, size=max(1, math.ceil(fraction * len(members))), replace=False))
+    return Subset(ds, sorted(int(i) for i in np.concatenate(keep))) if keep else ds
+
+
+def build_run_data(config: TrainConfig, run_dir: Path | str | None = None, progress: bool = True) -> RunData:
+    """Datasets for ``config``; reuses ``split.json`` / ``stats.json`` from ``run_dir`` when present."""
+    from graspstate.data.dataset import build_datasets
+    from graspstate.data.layout import list_cases
+    from graspstate.data.normalize import ChannelStats
+    from graspstate.data.splits import Split, make_split
+    from graspstate.data.windows import WindowSpec
+
+    if config.data is None:
+        raise ConfigError("data: no dataset root given (use --data ROOT or 'data:' in the config)")
+    root = Path(config.data)
+    run_dir = Path(run_dir) if run_dir is not None else None
+    split = stats = None
+    if run_dir is not None and (run_dir / SPLIT_FILE).is_file():
+        split = Split.load(run_dir / SPLIT_FILE)
+        if (run_dir / STATS_FILE).is_file():
+            stats = ChannelStats.load(run_dir / STATS_FILE)
+    else:
+        objects = sorted({ref.object for ref in list_cases(root)})
+        if not objects:
+            raise DatasetError(f"{root}: no cases found (expected <root>/<object>/<width>_<force>_<label>/)")
+        try:
+            split = make_split(objects, config.test_objects, config.val_count, config.split_seed, config.test_count)
+        except ValueError as err:
+            raise DatasetError(f"{root}: {err}") from None
+    train, val, test, stats = build_datasets(root, split, WindowSpec(config.length, config.interval),
+                                             config.image_size, config.cache_dir, stats=stats, progress=progress)
+    subsets = [stratified_fraction(ds, config.data_fraction, config.split_seed + i) for i, ds in enumerate((train, val, test))]
+    return RunData(*subsets, split=split, stats=stats)

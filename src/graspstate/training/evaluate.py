@@ -1,0 +1,158 @@
+"""``graspstate evaluate``: score a finished run's best model on one split, with its cost.
+
+Reports accuracy and macro precision / recall / F1 (the authors' averaging), per-class figures,
+the confusion matrix normalised per true class (PNG), size in millions of parameters, FLOPs per
+window and single-window latency. Writes ``eval_<split>.json`` and ``eval_<split>.md`` in the run.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from graspstate.training import checkpoints as ckpt
+from graspstate.training.config import TrainConfig
+from graspstate.training.metrics import Metrics, plot_confusion
+
+SPLITS = ("train", "val", "test")
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+def count_flops(model: nn.Module, visual: torch.Tensor | None, tactile: torch.Tensor | None) -> int:
+    """Floating-point operations of one forward pass (a multiply-add counts 2), via torch's counter."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.no_grad(), FlopCounterMode(display=False) as counter:
+            model(visual, tactile)
+    finally:
+        model.train(was_training)
+    return int(counter.get_total_flops())
+
+
+def measure_latency_ms(model: nn.Module, visual: torch.Tensor | None, tactile: torch.Tensor | None,
+                       repeats: int = 20, warmup: int = 3) -> float:
+    """Median wall time of one forward pass on one window, in milliseconds."""
+    was_training = model.training
+    model.eval()
+    times = []
+    try:
+        with torch.no_grad():
+            for i in range(warmup + repeats):
+                start = time.perf_counter()
+                model(visual, tactile)
+                if visual is not None and visual.is_cuda:
+                    torch.cuda.synchronize()
+                if i >= warmup:
+                    times.append((time.perf_counter() - start) * 1000.0)
+    finally:
+        model.train(was_training)
+    return statistics.median(times)
+
+
+@dataclass
+class ModelCost:
+    params: int
+    flops: int
+    latency_ms: float
+
+    def to_dict(self) -> dict[str, float]:
+        return {"params": self.params, "params_m": self.params / 1e6, "flops": self.flops,
+                "gflops": self.flops / 1e9, "latency_ms": self.latency_ms}
+
+
+def model_cost(model: nn.Module, device: torch.device, repeats: int = 20) -> ModelCost:
+    """Size, FLOPs and batch-1 latency of a model built by ``models.create_model``."""
+    generator = torch.Generator().manual_seed(0)
+    visual, tactile = model.example_inputs(1, device=device, generator=generator)
+    return ModelCost(count_parameters(model), count_flops(model, visual, tactile),
+                     measure_latency_ms(model, visual, tactile, repeats=repeats))
+
+
+def load_run_config(run: Path) -> TrainConfig:
+    path = Path(run) / "config.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(f"{run}: not a training run folder (no config.yaml); expected the --out of 'graspstate train'")
+    return TrainConfig.from_yaml(path)
+
+
+def load_best_model(run: Path, config: TrainConfig) -> nn.Module:
+    """The run's best model; refuses a checkpoint built for another window length or image size."""
+    from graspstate.models.checkpoint import load_model
+
+    best = Path(run) / ckpt.BEST_DIR
+    if not best.is_dir():
+        raise FileNotFoundError(f"{best}: no best checkpoint (did training finish at least one epoch?)")
+    model = load_model(best)
+    expected = {"name": config.model, "seq_len": config.length, "image_size": config.image_size,
+                **config.model_config}
+    actual = {k: model.config.get(k, "<absent>") for k in expected}
+    ckpt.check_model_config(actual, expected, best)
+    return model
+
+
+def format_markdown(title: str, metrics: Metrics, cost: ModelCost | None, extra: dict[str, Any]) -> str:
+    lines = [f"# {title}", ""]
+    lines += [f"- {k}: {v}" for k, v in extra.items()]
+    lines += ["", "| metric | value (%) |", "|---|---|"]
+    lines += [f"| {k} | {100 * v:.2f} |" for k, v in metrics.summary().items()]
+    lines += ["", "| class | precision (%) | recall (%) | F1 (%) | support |", "|---|---|---|---|---|"]
+    lines += [f"| {c.name} | {100 * c.precision:.2f} | {100 * c.recall:.2f} | {100 * c.f1:.2f} | {c.support} |"
+              for c in metrics.per_class]
+    names = [c.name for c in metrics.per_class]
+    norm = np.array(metrics.to_dict()["confusion_normalized"])
+    lines += ["", "Confusion matrix, normalised per true class (rows: true, columns: predicted):", "",
+              "| true \\ predicted | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+    lines += [f"| {names[i]} | " + " | ".join(f"{v:.2f}" for v in norm[i]) + " |" for i in range(len(names))]
+    if cost is not None:
+        c = cost.to_dict()
+        lines += ["", "| size (M params) | GFLOPs / window | latency (ms, batch 1) |", "|---|---|---|",
+                  f"| {c['params_m']:.3f} | {c['gflops']:.3f} | {c['latency_ms']:.2f} |"]
+    return "\n".join(lines) + "\n"
+
+
+def evaluate_run(run: Path | str, data: Path | str | None = None, split: str = "test",
+                 progress: bool = True, latency_repeats: int = 20) -> dict[str, Any]:
+    """Score ``run``'s best model on ``split`` (rebuilt with the run's own split and stats)."""
+    from graspstate.training.data_setup import build_run_data
+    from graspstate.training.distributed import resolve_device
+    from graspstate.training.loop import score_dataset
+
+    if split not in SPLITS:
+        raise ValueError(f"split: expected one of {', '.join(SPLITS)}, got {split!r}")
+    run = Path(run)
+    config = load_run_config(run)
+    if data is not None:
+        config = config.replace(data=str(data))
+    model = load_best_model(run, config)
+    run_data = build_run_data(config, run_dir=run)
+    dataset = getattr(run_data, split)
+    if len(dataset) == 0:
+        raise ValueError(f"the {split} split of {run} is empty (0 windows); nothing to evaluate")
+    device = resolve_device(config.device)
+    model.to(device)
+    metrics = score_dataset(model, dataset, 2 * config.batch_size, device, config.amp and device.type == "cuda",
+                            progress, f"evaluate {split}")
+    cost = model_cost(model, device, latency_repeats)
+    figure = plot_confusion(np.array(metrics.confusion), run / f"confusion_{split}.png",
+                            title=f"{config.model} · {split}")
+    extra = {"run": str(run), "model": config.model, "split": split, "windows": metrics.count,
+             "objects": ", ".join(getattr(run_data.split, split, ()) or ()), "device": str(device)}
+    report = {**extra, "metrics": metrics.to_dict(), "cost": cost.to_dict(), "confusion_png": str(figure)}
+    ckpt.atomic_write_text(run / f"eval_{split}.json", json.dumps(report, indent=2) + "\n")
+    ckpt.atomic_write_text(run / f"eval_{split}.md", format_markdown(f"Evaluation of {run.name} on {split}",
+                                                                     metrics, cost, extra))
+    return report

@@ -1,0 +1,348 @@
+"""The training loop: cross-entropy + Adam, model selection and early stopping on validation, the
+test split scored once at the end; resumable bit-exactly, and DistributedDataParallel under
+``torchrun``.
+
+Determinism on resume comes from three things saved in ``last``: the RNG states (dropout), the
+epoch index (the shuffle is ``DistributedSampler``'s, seeded by ``seed + epoch``) and the number
+of batches already done in the epoch (those are skipped). Data loaders get their own generator so
+creating one never advances the global RNG.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterator, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+from torch.utils.data import DataLoader, Dataset, DistributedSampler, Sampler
+from tqdm.auto import tqdm
+
+from graspstate.data.layout import LABELS
+from graspstate.training import checkpoints as ckpt
+from graspstate.training.config import ConfigError, TrainConfig
+from graspstate.training.distributed import (
+    DistContext, init_distributed, local_rank_from_env, resolve_device, shutdown_distributed,
+)
+from graspstate.training.logs import MetricsLogger, default_tensorboard_factory
+from graspstate.training.metrics import Metrics, compute_metrics, plot_confusion
+
+CHECKPOINT_DIR = "checkpoints"
+RESULT_NAME = "result.json"
+# Keys that may change between an interrupted run and its resumption.
+RESUMABLE_CHANGES = ("epochs", "patience", "data", "cache_dir", "num_workers", "device", "checkpoint_every_steps")
+
+
+class DatasetError(ValueError):
+    """A split cannot be trained or scored on (empty, or a class missing from training)."""
+
+
+@dataclass
+class RunData:
+    """The three splits of one run, plus what the run folder records about them."""
+
+    train: Dataset
+    val: Dataset
+    test: Dataset
+    split: Any = None  # data.splits.Split, saved as split.json
+    stats: Any = None  # data.normalize.ChannelStats, saved as stats.json
+
+
+@dataclass
+class TrainState:
+    """Where training stands; saved in ``last`` with the weights."""
+
+    epoch: int = 0  # epochs fully done
+    step: int = 0  # batches done inside the current epoch
+    global_step: int = 0
+    best_f1: float = -1.0
+    best_epoch: int = -1
+    bad_epochs: int = 0
+    done: bool = False
+    epoch_loss_sum: float = 0.0
+    epoch_samples: int = 0
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+
+@dataclass
+class TrainResult:
+    out: Path
+    best_epoch: int
+    best_val: dict[str, float]
+    test: Metrics | None
+    history: list[dict[str, Any]]
+    stopped_early: bool
+
+
+class SkipSampler(Sampler[int]):
+    """The indices of a (distributed) sampler for one epoch, minus the first ``skip`` of them."""
+
+    def __init__(self, indices: Sequence[int], skip: int = 0):
+        self.indices = list(indices)[skip:]
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self.indices)
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+
+def dataset_labels(ds: Dataset) -> np.ndarray:
+    """Labels of every sample, from ``ds.labels`` when the dataset has them (no image decoding)."""
+    labels = getattr(ds, "labels", None)
+    if labels is None and hasattr(ds, "tensors"):
+        labels = ds.tensors[-1]
+    if labels is None and hasattr(ds, "dataset") and hasattr(ds, "indices"):  # torch Subset
+        labels = dataset_labels(ds.dataset)[np.asarray(ds.indices, dtype=np.int64)]
+    if labels is None:
+        labels = [ds[i][-1] for i in range(len(ds))]
+    return np.asarray(labels, dtype=np.int64).reshape(-1)
+
+
+def check_run_data(data: RunData, num_classes: int = len(LABELS)) -> None:
+    """Clear errors before any training: empty splits, classes the training split never shows."""
+    for name in ("train", "val", "test"):
+        if len(getattr(data, name)) == 0:
+            objects = getattr(data.split, name, None) if data.split is not None else None
+            raise DatasetError(f"the {name} split is empty (0 windows)"
+                               + (f"; its objects are {list(objects)}" if objects is not None else "")
+                               + ": check the data root, the split and the window length/interval")
+    present = set(dataset_labels(data.train).tolist())
+    missing = [f"{i} ({LABELS[i] if i < len(LABELS) else i})" for i in range(num_classes) if i not in present]
+    if missing:
+        raise DatasetError(f"class(es) {', '.join(missing)} missing from the training split: "
+                           "a classifier cannot learn a class it never sees; add cases or change the split")
+
+
+def xavier_init(model: nn.Module) -> nn.Module:
+    """The paper's initialisation: Xavier-uniform weights and zero biases for conv and linear layers."""
+    for module in model.modules():
+        if isinstance(module, (nn.Conv1d, nn.Conv2d, nn.Conv3d, nn.Linear)):
+            nn.init.xavier_uniform_(module.weight)
+            if module.bias is not None:
+                nn.init.zeros_(module.bias)
+    return model
+
+
+def seed_everything(seed: int) -> None:
+    import random
+
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    torch.backends.cudnn.deterministic = True
+    torch.backends.cudnn.benchmark = False
+
+
+def make_train_loader(ds: Dataset, batch_size: int, sampler: Sampler, num_workers: int, device: torch.device,
+                      seed: int) -> DataLoader:
+    """A loader with its own generator, so creating it never advances the global RNG."""
+    return DataLoader(ds, batch_size=batch_size, sampler=sampler, shuffle=False, num_workers=num_workers,
+                      pin_memory=device.type == "cuda", generator=torch.Generator().manual_seed(seed))
+
+
+def _to_device(batch, device: torch.device):
+    visual, tactile, label = batch
+    return (visual.to(device, non_blocking=True), tactile.to(device, non_blocking=True),
+            label.to(device, non_blocking=True))
+
+
+@torch.no_grad()
+def predict(model: nn.Module, loader: DataLoader, device: torch.device, amp: bool = False,
+            progress: bool = False, desc: str = "eval") -> tuple[np.ndarray, np.ndarray]:
+    """True and predicted labels over a loader (model in eval mode)."""
+    was_training = model.training
+    model.eval()
+    trues, preds = [], []
+    try:
+        for batch in tqdm(loader, desc=desc, leave=False, disable=not progress):
+            visual, tactile, label = _to_device(batch, device)
+            with torch.autocast(device.type, enabled=amp and device.type == "cuda"):
+                logits = model(visual, tactile)
+            trues.append(label.cpu())
+            preds.append(logits.argmax(dim=1).cpu())
+    finally:
+        model.train(was_training)
+    return torch.cat(trues).numpy(), torch.cat(preds).numpy()
+
+
+def score_dataset(model: nn.Module, ds: Dataset, batch_size: int, device: torch.device, amp: bool = False,
+                  progress: bool = False, desc: str = "eval", num_workers: int = 0) -> Metrics:
+    """Metrics of ``model`` over a whole dataset, in order."""
+    loader = DataLoader(ds, batch_size=batch_size, shuffle=False, num_workers=num_workers,
+                        pin_memory=device.type == "cuda")
+    return compute_metrics(*predict(model, loader, device, amp, progress, desc))
+
+
+def _check_resume_config(saved: dict[str, Any], config: TrainConfig, where: Path) -> None:
+    current = config.to_dict()
+    diffs = [d for d in ckpt.config_differences(
+        {k: v for k, v in saved.items() if k not in RESUMABLE_CHANGES},
+        {k: v for k, v in current.items() if k not in RESUMABLE_CHANGES})]
+    if diffs:
+        raise ckpt.CheckpointMismatchError(
+            f"{where}: cannot resume with a different training configuration ({'; '.join(diffs)}); "
+            f"only {', '.join(RESUMABLE_CHANGES)} may change")
+
+
+class Trainer:
+    """One run in one folder; ``fit()`` trains (or resumes), selects on validation, tests once."""
+
+    def __init__(self, config: TrainConfig, out: Path | str, data: RunData,
+                 model_factory: Callable[[TrainConfig], nn.Module], *, resume: bool = False,
+                 progress: bool = True, tensorboard_factory=default_tensorboard_factory):
+        self.config, self.out, self.data = config, Path(out), data
+        self.device = resolve_device(config.device, local_rank_from_env())
+        self.ctx: DistContext = init_distributed(self.device)
+        self.progress = progress and self.ctx.is_main
+        self.amp = config.amp and self.device.type == "cuda"
+        check_run_data(data)
+        seed_everything(config.seed)
+        self.model = model_factory(config)
+        if config.init == "xavier":
+            xavier_init(self.model)
+        if not isinstance(getattr(self.model, "config", None), dict):
+            raise TypeError(f"model {config.model!r} has no JSON-able .config dict (the models contract)")
+        self.model.to(self.device)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+        self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp)
+        self.loss_fn = nn.CrossEntropyLoss()
+        self.state = TrainState()
+        self.ckpt_dir = self.out / CHECKPOINT_DIR
+        self._start(resume)
+        self.net: nn.Module = self.model
+        if self.ctx.distributed:
+            from torch.nn.parallel import DistributedDataParallel
+
+            self.net = DistributedDataParallel(self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
+        self.logger = MetricsLogger(self.out, enabled=self.ctx.is_main, tensorboard_factory=tensorboard_factory)
+
+    # --------------------------------------------------------------------------- setup
+
+    def _start(self, resume: bool) -> None:
+        last = self.ckpt_dir / ckpt.LAST_FILE
+        if last.exists() and not resume:
+            raise FileExistsError(f"{self.out}: the run folder already has a checkpoint ({last}); "
+                                  "pass --resume to continue it or choose another --out")
+        if resume and last.exists():
+            saved = ckpt.load_last(self.ckpt_dir, self.model.config)
+            _check_resume_config(saved["train_config"], self.config, last)
+            self.model.load_state_dict(saved["model"])
+            self.optimizer.load_state_dict(saved["optimizer"])
+            self.scaler.load_state_dict(saved["scaler"])
+            self.state = TrainState(**{k: saved[k] for k in asdict(TrainState())})
+            if self.state.done and self.state.epoch < self.config.epochs:  # resumed with more epochs
+                self.state.done = bool(self.config.patience) and self.state.bad_epochs >= self.config.patience
+            ckpt.restore_rng(saved["rng"])
+        if self.ctx.is_main:
+            self.out.mkdir(parents=True, exist_ok=True)
+            ckpt.atomic_write_text(self.out / "config.yaml", self.config.to_yaml())
+            if self.data.split is not None:
+                self.data.split.save(self.out / "split.json")
+            if self.data.stats is not None:
+                self.data.stats.save(self.out / "stats.json")
+
+    def _save_last(self) -> None:
+        if self.ctx.is_main:
+            ckpt.save_last(self.ckpt_dir, {
+                "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "scaler": self.scaler.state_dict(), "model_config": self.model.config,
+                "train_config": self.config.to_dict(), "rng": ckpt.capture_rng(), **asdict(self.state),
+            })
+
+    # --------------------------------------------------------------------------- epochs
+
+    def _train_epoch(self, epoch: int) -> float:
+        cfg, st = self.config, self.state
+        sampler = DistributedSampler(self.data.train, num_replicas=self.ctx.world_size, rank=self.ctx.rank,
+                                     shuffle=True, seed=cfg.seed, drop_last=False)
+        sampler.set_epoch(epoch)
+        loader = make_train_loader(self.data.train, cfg.batch_size, SkipSampler(list(sampler), st.step * cfg.batch_size),
+                                   cfg.num_workers, self.device, cfg.seed + epoch)
+        total = math.ceil(len(sampler) / cfg.batch_size)
+        self.net.train()
+        bar = tqdm(loader, desc=f"epoch {epoch + 1}", total=total, initial=st.step, leave=False,
+                   disable=not self.progress)
+        for batch in bar:
+            visual, tactile, label = _to_device(batch, self.device)
+            self.optimizer.zero_grad(set_to_none=True)
+            with torch.autocast(self.device.type, enabled=self.amp):
+                loss = self.loss_fn(self.net(visual, tactile), label)
+            self.scaler.scale(loss).backward()
+            self.scaler.step(self.optimizer)
+            self.scaler.update()
+            st.step += 1
+            st.global_step += 1
+            st.epoch_loss_sum += float(loss.detach()) * label.shape[0]
+            st.epoch_samples += label.shape[0]
+            bar.set_postfix(loss=f"{st.epoch_loss_sum / st.epoch_samples:.4f}")
+            if cfg.checkpoint_every_steps and st.step % cfg.checkpoint_every_steps == 0 and st.step < total:
+                self._save_last()
+        return st.epoch_loss_sum / max(st.epoch_samples, 1)
+
+    def _validate(self) -> Metrics:
+        return score_dataset(self.model, self.data.val, 2 * self.config.batch_size, self.device, self.amp,
+                             self.progress, "validate", self.config.num_workers)
+
+    def fit(self) -> TrainResult:
+        cfg, st = self.config, self.state
+        epochs = tqdm(range(st.epoch, cfg.epochs), desc="train", initial=st.epoch, total=cfg.epochs,
+                      disable=not self.progress)
+        stopped_early = st.done and st.epoch < cfg.epochs
+        for epoch in epochs:
+            if st.done:
+                break
+            started = time.perf_counter()
+            train_loss = self._train_epoch(epoch)
+            val = self._validate()
+            record = {"epoch": epoch + 1, "train_loss": train_loss, "train_windows_per_rank": st.epoch_samples,
+                      **{f"val_{k}": v for k, v in val.summary().items()},
+                      "lr": self.optimizer.param_groups[0]["lr"], "seconds": time.perf_counter() - started}
+            if val.f1 > st.best_f1:
+                st.best_f1, st.best_epoch, st.bad_epochs = val.f1, epoch + 1, 0
+                if self.ctx.is_main:
+                    ckpt.save_best(self.out, self.model)
+            else:
+                st.bad_epochs += 1
+            record["best_epoch"] = st.best_epoch
+            st.history.append(record)
+            stopped_early = bool(cfg.patience) and st.bad_epochs >= cfg.patience and epoch + 1 < cfg.epochs
+            st.epoch, st.step, st.epoch_loss_sum, st.epoch_samples = epoch + 1, 0, 0.0, 0
+            st.done = stopped_early or st.epoch >= cfg.epochs
+            self._save_last()
+            self.logger.write(st.history)
+            epochs.set_postfix(val_f1=f"{val.f1:.3f}", best=st.best_epoch)
+            if stopped_early:
+                break
+        self.logger.close()
+        self.ctx.barrier()
+        test = self._final_test()
+        shutdown_distributed(self.ctx)
+        best_val = next((
+            {k[4:]: v for k, v in r.items() if k.startswith("val_")}
+            for r in st.history if r["epoch"] == st.best_epoch), {})
+        return TrainResult(self.out, st.best_epoch, best_val, test, list(st.history), stopped_early)
+
+    def _final_test(self) -> Metrics | None:
+        """Score the best model on the test split, once, on rank 0."""
+        if not self.ctx.is_main:
+            return None
+        from graspstate.models.checkpoint import load_model
+
+        best = load_model(self.out / ckpt.BEST_DIR)
+        ckpt.check_model_config(best.config, self.model.config, self.out / ckpt.BEST_DIR)
+        self.model.load_state_dict(best.state_dict())
+        test = score_dataset(self.model, self.data.test, 2 * self.config.batch_size, self.device, self.amp,
+                             self.progress, "test", self.config.num_workers)
+        result = {"best_epoch": self.state.best_epoch, "best_val_f1": self.state.best_f1,
+                  "epochs_run": self.state.epoch, "world_size": self.ctx.world_size,
+                  "device": str(self.device), "test": test.to_dict()}
+        ckpt.atomic_write_text(self.out / RESULT_NAME, json.dumps(result, indent=2) + "\n")
+        plot_confusion(np.array(test.confusion), self.out / "confusion_test.png",
+                       title=f"{self.config.model} test (best epoch {self.state.best_epoch})")
+        return test

@@ -1,0 +1,209 @@
+"""``graspstate sweep``: the paper's ablation Tables II-V, trained and scored in one command.
+
+Each table varies one setting (window length, frame interval, image size, modality); every
+column is one training run selected on validation and scored once on test. The table is written
+in the paper's layout — Precision / Recall / F1 / Size rows, one column per setting — as markdown
+and CSV, our figure first and the paper's in brackets, with a confusion-matrix PNG per setting.
+
+``--scale`` makes it fit a CPU: fewer epochs, a fraction of the windows, images capped at a side
+length. The scale is printed in every table, because numbers at a reduced scale are not the
+paper's experiment.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from graspstate.training import checkpoints as ckpt
+from graspstate.training.config import ConfigError, TrainConfig
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    key: str
+    title: str
+    field: str  # what each column changes
+    settings: tuple[Any, ...]
+    paper_best: Any
+    paper: dict[str, tuple[float, ...]]  # precision / recall / f1 / size, one value per setting
+
+
+# DESIGN.md section 4 (the paper's Tables II-V). Size is millions of parameters; Table II prints
+# "78.53 ... 78.54" for the whole row.
+TABLES: dict[str, TableSpec] = {
+    "length": TableSpec("length", "Table II: sequence length", "length", (3, 4, 5, 6, 7, 8), 5, {
+        "precision": (75.78, 95.21, 99.97, 99.80, 90.27, 90.13),
+        "recall": (67.27, 95.49, 99.98, 99.74, 88.81, 79.91),
+        "f1": (67.42, 95.08, 99.98, 99.77, 88.79, 79.83),
+        "size": (78.53, 78.53, 78.53, 78.54, 78.54, 78.54)}),
+    "interval": TableSpec("interval", "Table III: frame interval", "interval", (1, 2, 3), 1, {
+        "precision": (99.97, 98.03, 85.62), "recall": (99.98, 98.50, 85.50),
+        "f1": (99.98, 98.23, 83.80), "size": (78.53, 78.53, 78.53)}),
+    "image-size": TableSpec("image-size", "Table IV: image size", "image_size", (32, 64, 112, 224, 512), 112, {
+        "precision": (76.78, 90.01, 99.97, 89.36, 73.44), "recall": (66.68, 80.05, 99.98, 89.12, 69.86),
+        "f1": (66.48, 80.44, 99.98, 87.21, 62.23), "size": (55.53, 64.37, 78.53, 92.69, 106.84)}),
+    "modality": TableSpec("modality", "Table V: modality", "modality", ("tactile", "visual", "fusion"), "fusion", {
+        "precision": (70.30, 79.74, 99.97), "recall": (72.36, 79.77, 99.98),
+        "f1": (67.11, 79.27, 99.98), "size": (0.01, 78.52, 78.53)}),
+}
+ROWS = (("Precision", "precision"), ("Recall", "recall"), ("F1", "f1"), ("Size", "size"))
+
+
+@dataclass(frozen=True)
+class SweepScale:
+    """How small to run: epochs, fraction of windows kept per split, largest image side."""
+
+    name: str = "full"
+    epochs: int | None = None  # None: the base config's
+    data_fraction: float = 1.0
+    image_cap: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.epochs is not None and (not isinstance(self.epochs, int) or self.epochs < 1):
+            raise ConfigError(f"scale epochs: expected an integer >= 1, got {self.epochs!r}")
+        if not 0 < self.data_fraction <= 1:
+            raise ConfigError(f"scale fraction: expected a number in (0, 1], got {self.data_fraction!r}")
+        if self.image_cap is not None and self.image_cap < 16:
+            raise ConfigError(f"scale image_cap: expected an integer >= 16, got {self.image_cap!r}")
+
+    def describe(self) -> str:
+        return (f"scale '{self.name}': epochs={self.epochs or 'config'}, data fraction={self.data_fraction:g}, "
+                f"image size cap={self.image_cap or 'none'}")
+
+    @classmethod
+    def parse(cls, text: str) -> "SweepScale":
+        """A preset name (``full``, ``cpu``, ``tiny``) or ``epochs=2,fraction=0.25,image_cap=32``."""
+        if text in SCALES:
+            return SCALES[text]
+        values: dict[str, Any] = {}
+        names = {"epochs": ("epochs", int), "fraction": ("data_fraction", float),
+                 "image_cap": ("image_cap", int)}
+        for part in filter(None, (p.strip() for p in text.split(","))):
+            key, sep, value = part.partition("=")
+            if not sep or key not in names:
+                raise ConfigError(f"--scale: cannot read {part!r}; expected one of {', '.join(SCALES)} or "
+                                  f"comma-separated {', '.join(k + '=...' for k in names)}")
+            field, kind = names[key]
+            try:
+                values[field] = kind(value)
+            except ValueError:
+                raise ConfigError(f"--scale: {key} expects a {kind.__name__}, got {value!r}") from None
+        return cls(name=text, **values)
+
+
+SCALES = {
+    "full": SweepScale("full"),
+    "cpu": SweepScale("cpu", epochs=3, data_fraction=0.25, image_cap=32),
+    "tiny": SweepScale("tiny", epochs=1, data_fraction=0.1, image_cap=16),
+}
+
+
+def setting_config(base: TrainConfig, table: TableSpec, setting: Any, scale: SweepScale) -> TrainConfig:
+    """The run config for one column: the base config, the setting, then the scale's limits."""
+    changes: dict[str, Any] = {"data_fraction": scale.data_fraction}
+    if table.field == "modality":
+        changes["model_config"] = {**base.model_config, "modality": setting}
+    else:
+        changes[table.field] = setting
+    if scale.epochs is not None:
+        changes["epochs"] = scale.epochs
+    size = changes.get("image_size", base.image_size)
+    if scale.image_cap is not None and size > scale.image_cap:
+        changes["image_size"] = scale.image_cap
+    return base.replace(**changes)
+
+
+def _cell(ours: float | None, paper: float, percent: bool = True) -> str:
+    mine = "n/a" if ours is None else (f"{100 * ours:.2f}" if percent else f"{ours:.4g}")
+    return f"{mine} ({paper:.2f})"
+
+
+def render_table(table: TableSpec, columns: list[dict[str, Any]], scale: SweepScale) -> tuple[str, str]:
+    """Markdown and CSV of one table: rows Precision / Recall / F1 / Size, ours (paper)."""
+    heads = [_column_head(table, c) for c in columns]
+    md = [f"## {table.title}", "", f"Ours (paper's in brackets); {scale.describe()}. "
+          "Precision / Recall / F1 in %, macro-averaged on the test objects; Size in M parameters.", "",
+          "| | " + " | ".join(heads) + " |", "|---" * (len(heads) + 1) + "|"]
+    buf = io.StringIO()
+    writer = csv.writer(buf)
+    plain = [str(c["setting"]) for c in columns]
+    writer.writerow(["metric", *[h for head in plain for h in (f"{head} ours", f"{head} paper")]])
+    for label, key in ROWS:
+        percent = key != "size"
+        cells = [_cell(c[key], table.paper[key][c["index"]], percent) for c in columns]
+        md.append(f"| {label} | " + " | ".join(cells) + " |")
+        row = []
+        for c in columns:
+            value = c[key]
+            row += ["" if value is None else round(100 * value if percent else value, 4), table.paper[key][c["index"]]]
+        writer.writerow([label, *row])
+    notes = [f"- {_column_head(table, c)}: ran at image size {c['image_size']}" for c in columns
+             if table.field == "image_size" and c["image_size"] != c["setting"]]
+    return "\n".join(md + ([""] + notes if notes else [])) + "\n", buf.getvalue()
+
+
+def _column_head(table: TableSpec, column: dict[str, Any]) -> str:
+    head = str(column["setting"])
+    return f"**{head}**" if column["setting"] == table.paper_best else head
+
+
+def run_setting(config: TrainConfig, run_dir: Path, train_fn: Callable[..., Any], progress: bool) -> dict[str, Any]:
+    """Train one column (or reuse a finished run of the same config) and read its test figures."""
+    result_path = run_dir / "result.json"
+    if result_path.is_file() and (run_dir / "config.yaml").is_file():
+        if TrainConfig.from_yaml(run_dir / "config.yaml") == config:
+            return json.loads(result_path.read_text())
+        shutil.rmtree(run_dir)  # an older run with other settings: start this column afresh
+    elif run_dir.exists():
+        shutil.rmtree(run_dir)  # an interrupted column: its partial run is not reused
+    train_fn(config, run_dir, progress=progress)
+    return json.loads(result_path.read_text())
+
+
+def sweep(base: TrainConfig, tables: list[str], out: Path | str, scale: SweepScale = SCALES["full"],
+          progress: bool = True, train_fn: Callable[..., Any] | None = None) -> dict[str, Path]:
+    """Run the named tables (or ``all``); returns the markdown path per table."""
+    from graspstate.models.registry import create_model
+    from graspstate.training.data_setup import model_options
+    from graspstate.training.evaluate import count_parameters
+    from graspstate.training.metrics import plot_confusion
+
+    if train_fn is None:
+        from graspstate.training.api import train as train_fn
+    names = list(TABLES) if tables == ["all"] or "all" in tables else tables
+    unknown = [t for t in names if t not in TABLES]
+    if unknown:
+        raise ConfigError(f"--table: unknown table {unknown[0]!r}; expected one of {', '.join(TABLES)}, all")
+    out = Path(out)
+    written: dict[str, Path] = {}
+    summary_md = [f"# Ablation sweep ({scale.describe()})", ""]
+    for name in names:
+        table = TABLES[name]
+        columns = []
+        for index, setting in enumerate(table.settings):
+            config = setting_config(base, table, setting, scale)
+            run_dir = out / name / str(setting)
+            result = run_setting(config, run_dir, train_fn, progress)
+            test = result["test"]
+            with torch.device("meta"):  # counting parameters needs no real weights
+                size = count_parameters(create_model(config.model, **model_options(config))) / 1e6
+            plot_confusion(np.array(test["confusion"]), out / name / f"confusion_{setting}.png",
+                           title=f"{table.title.split(':')[0]}: {setting} ({scale.name})")
+            columns.append({"setting": setting, "index": index, "image_size": config.image_size,
+                            "precision": test["precision"], "recall": test["recall"], "f1": test["f1"],
+                            "size": size})
+        md, csv_text = render_table(table, columns, scale)
+        written[name] = ckpt.atomic_write_text(out / f"{name}.md", md)
+        ckpt.atomic_write_text(out / f"{name}.csv", csv_text)
+        summary_md.append(md)
+    ckpt.atomic_write_text(out / "sweep.md", "\n".join(summary_md))
+    return written

@@ -1,0 +1,74 @@
+"""Streaming a recorded trial through the assessor gives exactly the loader's windows and tensors."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from graspstate.control.assessor import GraspStateAssessor
+from graspstate.data.dataset import GSAWindowDataset
+from graspstate.data.layout import read_case
+from graspstate.data.normalize import ChannelStats
+from graspstate.data.windows import WindowSpec
+from graspstate.models import create_model
+from tests.factories import write_tiny_dataset
+
+
+class _Capture(torch.nn.Module):
+    """Wraps a real model and keeps every input it is given."""
+
+    def __init__(self, model):
+        super().__init__()
+        self.model, self.cfg, self.seen = model, model.cfg, []
+
+    def forward(self, visual, tactile):
+        self.seen.append((visual, tactile))
+        return self.model(visual, tactile)
+
+
+def _stream_case(assessor, recording):
+    events = sorted([(t, 0, i) for i, t in enumerate(recording.tactile_times)]
+                    + [(t, 1, i) for i, t in enumerate(recording.visual_times)])
+    decisions = []
+    for t, kind, i in events:
+        if kind == 0:
+            assessor.push_tactile(recording.tactile[i], t)
+        else:
+            decisions.append(assessor.push_visual(recording.visual[i], t))
+    return decisions
+
+
+def test_recorded_trial_streams_into_the_loaders_exact_tensors(tmp_path):
+    root = write_tiny_dataset(tmp_path / "gsa", objects=("appbox",), cases_per_label=1, n_visual=14, image_size=24)
+    spec = WindowSpec(length=3, interval=2)
+    stats = ChannelStats((0.4, 0.5, 0.3), (0.2, 0.25, 0.3), (0.45, 0.4, 0.35), (0.1, 0.12, 0.2))
+    ds = GSAWindowDataset(root, ["appbox"], spec, image_size=16, stats=stats, progress=False)
+    torch.manual_seed(0)
+    model = _Capture(create_model("compact_c3d", seq_len=3, image_size=16, width=4).eval())
+    for case_index, key in enumerate(ds.case_keys):
+        recording = read_case(root / key)
+        assessor = GraspStateAssessor(model, stats, spec)
+        model.seen.clear()
+        decisions = _stream_case(assessor, recording)
+        windows = np.flatnonzero(ds.window_case == case_index)
+        assert len(windows) > 0 and len(model.seen) == len(windows)
+        assert sum(d is not None for d in decisions) == len(windows)
+        for k, (visual, tactile) in zip(windows, model.seen):
+            v_ref, t_ref, _ = ds[int(k)]
+            assert torch.equal(visual[0], v_ref), f"{key}: visual window {k} differs from the loader's"
+            assert torch.equal(tactile[0], t_ref), f"{key}: tactile window {k} differs from the loader's"
+        with torch.no_grad():
+            ref = torch.softmax(model.model(*(x[None] for x in ds[int(windows[-1])][:2])), 1)[0].numpy()
+        last = [d for d in decisions if d is not None][-1]
+        np.testing.assert_allclose(last.probabilities, ref, rtol=1e-5, atol=1e-6)
+        assert last.state == int(np.argmax(ref))
+
+
+def test_single_modality_model_gets_only_its_input(tmp_path):
+    root = write_tiny_dataset(tmp_path / "gsa", objects=("appbox",), cases_per_label=1, n_visual=8, image_size=16)
+    spec = WindowSpec(length=3)
+    model = _Capture(create_model("compact_c3d", modality="tactile", seq_len=3, image_size=16, width=4).eval())
+    recording = read_case(next(p for p in sorted((root / "appbox").iterdir()) if p.is_dir()))
+    decisions = _stream_case(GraspStateAssessor(model, None, spec), recording)
+    assert any(d is not None for d in decisions)
+    assert all(v is None and t is not None for v, t in model.seen)

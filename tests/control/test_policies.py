@@ -1,0 +1,110 @@
+"""Controllers: the paper's rule as printed, its corrected variant, the adaptive one, the limits."""
+
+from __future__ import annotations
+
+import pytest
+
+from graspstate.control.policies import (
+    APPROPRIATE,
+    EXCESSIVE,
+    SLIDING,
+    AdaptiveConfig,
+    GripperCommand,
+    GripperLimits,
+    RuleConfig,
+    create_controller,
+    list_controllers,
+)
+
+
+def test_paper_rule_as_printed():
+    c = create_controller("paper")
+    assert c.reset(66, 5) == GripperCommand(66, 5)
+    assert c.step(SLIDING) == GripperCommand(65, 6)
+    assert c.step(APPROPRIATE) == GripperCommand(65, 6)
+    assert c.step(EXCESSIVE) == GripperCommand(66, 7)  # the printed rule raises force on excessive
+    assert c.step(None) == GripperCommand(66, 7)  # no assessment: hold
+
+
+def test_corrected_rule_lowers_force_on_excessive():
+    c = create_controller("paper-corrected")
+    c.reset(48, 32)
+    assert c.step(EXCESSIVE) == GripperCommand(49, 31)
+    assert c.step(SLIDING) == GripperCommand(48, 32)
+
+
+def test_hold_never_moves():
+    c = create_controller("hold")
+    c.reset(66, 5)
+    for s in (SLIDING, EXCESSIVE, APPROPRIATE, None):
+        assert c.step(s) == GripperCommand(66, 5)
+
+
+def test_limits_clamp_and_do_not_wind_up():
+    c = create_controller("paper")
+    c.reset(1.5, 39.0)
+    for _ in range(5):
+        cmd = c.step(SLIDING)
+    assert cmd == GripperCommand(0.0, 40.0)
+    # after saturating, one excessive step moves away from the limit at once (no wind-up)
+    c2 = create_controller("paper-corrected")
+    c2.reset(1.0, 39.0)
+    for _ in range(10):
+        c2.step(SLIDING)
+    assert c2.step(EXCESSIVE) == GripperCommand(1.0, 39.0)
+    assert GripperLimits().clamp(500, 1) == GripperCommand(110, 3)
+
+
+def test_force_quantisation_of_the_old_rg2():
+    lim = GripperLimits(force_quantum_n=2.0)
+    assert lim.clamp(50, 5.2).force_n == 6.0
+    assert lim.clamp(50, 2.0).force_n == 4.0  # 3 N minimum rounds up to the first 2 N step
+    assert lim.clamp(50, 41.0).force_n == 40.0
+    c = create_controller("paper", limits=lim)
+    c.reset(66, 5)  # quantised command 4 N, internal target 5 N
+    assert c.command.force_n in (4.0, 6.0)
+    forces = [c.step(SLIDING).force_n for _ in range(4)]
+    assert forces == [6.0, 8.0, 8.0, 10.0]  # targets 6, 7, 8, 9 N rounded half up to the 2 N grid
+    assert all(f % 2 == 0 for f in forces)
+
+
+def test_adaptive_hysteresis_waits_for_confirmation():
+    c = create_controller("adaptive", confirm_ticks=2)
+    c.reset(60, 10)
+    assert c.step(SLIDING) == GripperCommand(60, 10)  # first sighting: no action
+    assert c.step(SLIDING) == GripperCommand(58, 12)  # confirmed
+    assert c.step(SLIDING) == GripperCommand(56, 14)
+    assert c.step(EXCESSIVE) == GripperCommand(56, 14)  # a single flipped window is ignored
+    assert c.step(SLIDING) == GripperCommand(56, 14)  # run restarted
+    assert c.step(APPROPRIATE) == GripperCommand(56, 14)
+
+
+def test_adaptive_steps_shrink_when_the_state_flips():
+    c = create_controller("adaptive", confirm_ticks=1, width_step_mm=2, force_step_n=2, shrink=0.5)
+    c.reset(60, 10)
+    assert c.step(SLIDING) == GripperCommand(58, 12)
+    assert c.step(EXCESSIVE) == GripperCommand(59, 11)  # flip: steps halve to 1
+    assert c.step(SLIDING) == GripperCommand(58.5, 11.5)  # flip again: 0.5
+    for _ in range(5):
+        cmd = c.step(EXCESSIVE if c.command.width_mm < 59 else SLIDING)
+    assert c.width_step_mm == AdaptiveConfig().min_width_step_mm  # floors hold
+    c.reset(60, 10)  # a new trial restores the full step
+    assert c.width_step_mm == 2.0
+
+
+def test_bad_inputs_raise_clear_errors():
+    with pytest.raises(ValueError, match="unknown controller 'pid'"):
+        create_controller("pid")
+    with pytest.raises(ValueError, match="grasp state must be"):
+        c = create_controller("paper")
+        c.reset(50, 10)
+        c.step(3)
+    with pytest.raises(RuntimeError, match="reset"):
+        create_controller("adaptive").step(SLIDING)
+    with pytest.raises(ValueError, match="shrink"):
+        AdaptiveConfig(shrink=0)
+    with pytest.raises(ValueError, match="RuleConfig.excessive"):
+        RuleConfig(excessive=(1.0,))
+    with pytest.raises(ValueError, match="min_force_n < max_force_n"):
+        GripperLimits(min_force_n=50)
+    assert set(list_controllers()) == {"hold", "paper", "paper-corrected", "adaptive"}

@@ -1,0 +1,52 @@
+"""``graspstate models`` and ``graspstate export``."""
+
+from __future__ import annotations
+
+import onnx
+
+from graspstate.cli import main
+from graspstate.models import create_model, list_models
+from graspstate.models.checkpoint import save_model
+
+
+def test_models_table_lists_every_model(capsys):
+    assert main(["models", "--no-timing"]) == 0
+    rows = {line.split()[0]: line.split() for line in capsys.readouterr().out.splitlines()[2:]}
+    assert sorted(rows) == list_models()
+    assert rows["c3d_vtfn"][1:4] == ["78.53", "M", "21.561"]
+
+
+def test_models_table_with_timing_and_skipped_families(capsys):
+    assert main(["models", "compact_c3d", "late_fusion", "--modality", "tactile", "--image-size", "16", "--repeats", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "timing on cpu" in out
+    row = next(line for line in out.splitlines() if line.startswith("compact_c3d")).split()
+    assert float(row[-2]) > 0 and float(row[-1]) > 0  # latency (ms) and throughput measured
+    assert "skipped late_fusion: LateFusionConfig.modality: expected one of ['fusion']" in out
+
+
+def test_models_rejects_bad_options(capsys):
+    assert main(["models", "--image-size", "4", "--no-timing"]) == 2
+    assert "image_size: expected an integer >=" in capsys.readouterr().err
+
+
+def test_export_from_name_and_from_checkpoint(tmp_path, capsys):
+    out = tmp_path / "fresh.onnx"
+    assert main(["export", "--model", "compact_c3d", "--image-size", "32", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "untrained" in text and "onnxruntime matches PyTorch" in text
+    onnx.checker.check_model(str(out))
+
+    checkpoint = save_model(create_model("cnn_lstm", modality="tactile"), tmp_path / "ckpt")
+    out = tmp_path / "trained.onnx"
+    assert main(["export", "--checkpoint", str(checkpoint), "--out", str(out)]) == 0
+    assert [i.name for i in onnx.load(str(out)).graph.input] == ["tactile"]
+
+
+def test_export_errors(tmp_path, capsys):
+    assert main(["export", "--checkpoint", str(tmp_path / "missing"), "--out", str(tmp_path / "x.onnx")]) == 2
+    assert "checkpoint config not found" in capsys.readouterr().err
+    checkpoint = save_model(create_model("compact_c3d", image_size=16), tmp_path / "ckpt")
+    assert main(["export", "--checkpoint", str(checkpoint), "--seq-len", "4", "--out", str(tmp_path / "x.onnx")]) == 2
+    assert "come from the checkpoint's config.json" in capsys.readouterr().err
+    assert not (tmp_path / "x.onnx").exists()
