@@ -152,6 +152,19 @@ def _to_device(batch, device: torch.device):
             label.to(device, non_blocking=True))
 
 
+def train_step(net: nn.Module, batch, optimizer: torch.optim.Optimizer, scaler: torch.amp.GradScaler,
+               loss_fn: nn.Module, device: torch.device, amp: bool) -> tuple[float, int]:
+    """One optimisation step (mixed precision on CUDA when ``amp``); returns (loss, batch size)."""
+    visual, tactile, label = _to_device(batch, device)
+    optimizer.zero_grad(set_to_none=True)
+    with torch.autocast(device.type, enabled=amp):
+        loss = loss_fn(net(visual, tactile), label)
+    scaler.scale(loss).backward()
+    scaler.step(optimizer)
+    scaler.update()
+    return float(loss.detach()), int(label.shape[0])
+
+
 @torch.no_grad()
 def predict(model: nn.Module, loader: DataLoader, device: torch.device, amp: bool = False,
             progress: bool = False, desc: str = "eval") -> tuple[np.ndarray, np.ndarray]:
@@ -269,17 +282,11 @@ class Trainer:
         bar = tqdm(loader, desc=f"epoch {epoch + 1}", total=total, initial=st.step, leave=False,
                    disable=not self.progress)
         for batch in bar:
-            visual, tactile, label = _to_device(batch, self.device)
-            self.optimizer.zero_grad(set_to_none=True)
-            with torch.autocast(self.device.type, enabled=self.amp):
-                loss = self.loss_fn(self.net(visual, tactile), label)
-            self.scaler.scale(loss).backward()
-            self.scaler.step(self.optimizer)
-            self.scaler.update()
+            loss, count = train_step(self.net, batch, self.optimizer, self.scaler, self.loss_fn, self.device, self.amp)
             st.step += 1
             st.global_step += 1
-            st.epoch_loss_sum += float(loss.detach()) * label.shape[0]
-            st.epoch_samples += label.shape[0]
+            st.epoch_loss_sum += loss * count
+            st.epoch_samples += count
             bar.set_postfix(loss=f"{st.epoch_loss_sum / st.epoch_samples:.4f}")
             if cfg.checkpoint_every_steps and st.step % cfg.checkpoint_every_steps == 0 and st.step < total:
                 self._save_last()

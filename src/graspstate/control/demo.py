@@ -1,0 +1,230 @@
+"""``graspstate demo``: the main job, end to end on a fresh machine, on simulated data.
+
+Stages (each prints its progress and time):
+
+1. simulate a small GSA dataset in the simulator (cached: a second run with the same data settings
+   reuses it; the folder name is a hash of those settings, so changing them never mixes datasets);
+2. train the compact model with visual-tactile fusion and its visual-only and tactile-only
+   variants, splitting by object (held-out test objects, validation drawn from the training ones);
+3. evaluate each on the held-out objects (metrics, confusion matrices, size, latency);
+4. run the closed-loop experiments with the fusion model on the held-out objects, both starts,
+   every controller and without adjustment;
+5. write one markdown report with PNGs and print where it is.
+
+The scale is :class:`DemoConfig` (defaults sized for <= 15 minutes on a 2-core CPU; tests run it
+tiny). It loads from YAML with :meth:`DemoConfig.from_yaml`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from graspstate.control.experiments import DEFAULT_CONTROLLERS, STARTS, ExperimentConfig
+from graspstate.control.policies import list_controllers
+
+MODALITIES = ("fusion", "visual", "tactile")
+DATA_STAMP = "demo_data.json"
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """Scale of the main job. ``train_objects`` objects (besides the held-out ones) are simulated."""
+
+    out: str = "runs/demo"
+    data_cache: str | None = None  # default: <out>/data
+    # data
+    held_out: tuple[str, ...] | None = None  # None: the catalogue's default held-out objects
+    train_objects: int = 7  # catalogue objects (in order) used for training + validation
+    val_objects: int = 2
+    trials_per_object: int = 12
+    image_size: int = 48
+    workers: int = 2
+    trial: dict[str, float] = field(default_factory=dict)  # sim.trial.TrialConfig overrides
+    # training
+    model: str = "compact_c3d"
+    model_width: int = 8
+    modalities: tuple[str, ...] = MODALITIES
+    epochs: int = 6
+    patience: int = 3
+    batch_size: int = 32
+    lr: float = 1e-3
+    data_fraction: float = 1.0
+    # closed loop
+    controllers: tuple[str, ...] = DEFAULT_CONTROLLERS
+    starts: tuple[str, ...] = STARTS
+    control: dict[str, Any] = field(default_factory=dict)  # ExperimentConfig overrides
+    seed: int = 0
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("train_objects", "trials_per_object", "image_size", "workers", "model_width", "epochs", "batch_size"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"DemoConfig.{name}: expected an integer >= 1, got {value!r}")
+        if not isinstance(self.val_objects, int) or not 0 <= self.val_objects < self.train_objects:
+            raise ValueError(f"DemoConfig.val_objects must be 0..train_objects-1 ({self.train_objects - 1}), got {self.val_objects!r}")
+        if self.trials_per_object < 3:
+            raise ValueError(f"DemoConfig.trials_per_object must be >= 3 (one per label), got {self.trials_per_object}")
+        for name, values, allowed in (("modalities", self.modalities, MODALITIES), ("starts", self.starts, STARTS),
+                                      ("controllers", self.controllers, tuple(list_controllers()))):
+            object.__setattr__(self, name, tuple(values))
+            bad = [v for v in values if v not in allowed]
+            if bad or not values:
+                raise ValueError(f"DemoConfig.{name}: {bad or 'empty'}; expected a non-empty subset of {list(allowed)}")
+        if "fusion" not in self.modalities:
+            raise ValueError("DemoConfig.modalities must include 'fusion' (the closed loop runs the fusion model)")
+        if self.held_out is not None:
+            object.__setattr__(self, "held_out", tuple(self.held_out))
+        if not (isinstance(self.lr, (int, float)) and self.lr > 0):
+            raise ValueError(f"DemoConfig.lr must be > 0, got {self.lr!r}")
+        if not 0 < self.data_fraction <= 1:
+            raise ValueError(f"DemoConfig.data_fraction must be in (0, 1], got {self.data_fraction!r}")
+        self.trial_config()  # unknown or bad trial / control overrides fail here, before any work
+        self.experiment_config()
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any], source: str = "demo config") -> "DemoConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"{source}: unknown key(s) {unknown}; valid keys: {sorted(known)}")
+        return cls(**values)
+
+    @classmethod
+    def from_yaml(cls, path: str | Path, **overrides: Any) -> "DemoConfig":
+        path = Path(path)
+        try:
+            values = yaml.safe_load(path.read_text()) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ValueError(f"{path}: cannot read the demo config ({exc})") from exc
+        if not isinstance(values, dict):
+            raise ValueError(f"{path}: expected a mapping of DemoConfig keys, got {type(values).__name__}")
+        return cls.from_dict({**values, **overrides}, source=str(path))
+
+    def trial_config(self):
+        from graspstate.sim.trial import TrialConfig
+
+        known = {f.name for f in fields(TrialConfig)}
+        unknown = sorted(set(self.trial) - known)
+        if unknown:
+            raise ValueError(f"DemoConfig.trial: unknown TrialConfig field(s) {unknown}; valid: {sorted(known)}")
+        return TrialConfig(**self.trial)
+
+    def experiment_config(self) -> ExperimentConfig:
+        return ExperimentConfig.from_dict({"seed": self.seed, "camera_size": self.image_size, **self.control})
+
+    def data_key(self, objects: list[str], held_out: list[str]) -> dict[str, Any]:
+        """Everything that decides the simulated dataset (its cache key)."""
+        return {"objects": objects, "held_out": held_out, "trials_per_object": self.trials_per_object,
+                "image_size": self.image_size, "trial": self.trial, "seed": self.seed}
+
+
+class _Stages:
+    """Numbered stage headers with elapsed time, so a long run shows where it is."""
+
+    def __init__(self, total: int):
+        self.total, self.index, self.started = total, 0, time.perf_counter()
+
+    def __call__(self, title: str) -> None:
+        self.index += 1
+        print(f"[{self.index}/{self.total}] {title}  (t = {time.perf_counter() - self.started:.0f} s)", flush=True)
+
+    @property
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.started
+
+
+def choose_objects(config: DemoConfig) -> tuple[list[str], list[str]]:
+    """(all simulated objects, held-out objects): held-out first, then the first training objects."""
+    from graspstate.sim.objects import load_catalogue
+
+    catalogue = load_catalogue()
+    held = list(config.held_out if config.held_out is not None else catalogue.held_out)
+    for name in held:
+        catalogue.get(name)
+    train = [n for n in catalogue.objects if n not in held][: config.train_objects]
+    if len(train) < config.train_objects:
+        raise ValueError(f"DemoConfig.train_objects={config.train_objects}, but the catalogue has only {len(train)} "
+                         "objects besides the held-out ones")
+    return sorted(train + held), held
+
+
+def simulate_cached(config: DemoConfig, objects: list[str], held: list[str]) -> tuple[Path, bool]:
+    """The simulated dataset for ``config``: reused when its stamp matches, else generated (resumably)."""
+    from graspstate.sim.generate import GenerateOptions, simulate
+    from graspstate.training.checkpoints import atomic_write_text
+
+    key = config.data_key(objects, held)
+    digest = hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:10]
+    root = Path(config.data_cache or Path(config.out) / "data") / f"sim-{digest}"
+    stamp = root / DATA_STAMP
+    if stamp.is_file() and json.loads(stamp.read_text()).get("key") == key:
+        return root, True
+    options = GenerateOptions(trials_per_object=config.trials_per_object, seed=config.seed, workers=config.workers,
+                              image_size=config.image_size, held_out=tuple(held), progress=config.progress)
+    simulate(root, objects, options, config.trial_config())
+    atomic_write_text(stamp, json.dumps({"key": key}, indent=1) + "\n")
+    return root, False
+
+
+def train_variant(config: DemoConfig, data: Path, held: list[str], modality: str) -> dict[str, Any]:
+    """Train one modality variant into ``<out>/runs/<model>_<modality>`` and evaluate it on held-out objects."""
+    from graspstate.training.api import train
+    from graspstate.training.config import TrainConfig
+    from graspstate.training.evaluate import evaluate_run
+
+    run = Path(config.out) / "runs" / f"{config.model}_{modality}"
+    tc = TrainConfig.from_dict({
+        "model": config.model, "model_config": {"width": config.model_width, "modality": modality},
+        "data": str(data), "image_size": config.image_size, "test_objects": list(held),
+        "val_count": config.val_objects, "split_seed": config.seed, "epochs": config.epochs,
+        "patience": config.patience, "batch_size": config.batch_size, "lr": config.lr, "seed": config.seed,
+        "device": "cpu", "amp": False, "data_fraction": config.data_fraction,
+        "cache_dir": str(data.parent / f"{data.name}-cache"),
+    }, source="demo")
+    started = time.perf_counter()
+    result = train(tc, run, progress=config.progress)
+    seconds = time.perf_counter() - started
+    evaluation = evaluate_run(run, split="test", progress=config.progress)
+    return {"modality": modality, "run": str(run), "best_epoch": result.best_epoch, "best_val": result.best_val,
+            "epochs_run": len(result.history), "train_seconds": seconds, "evaluation": evaluation}
+
+
+def run_demo(config: DemoConfig = DemoConfig()) -> Path:
+    """The whole main job; returns the report's path."""
+    from graspstate.control.experiments import load_run, run_batch
+    from graspstate.control.report import write_report
+
+    stages = _Stages(5)
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    objects, held = choose_objects(config)
+    stages(f"simulate {len(objects)} objects x {config.trials_per_object} trials ({config.image_size} px), "
+           f"held out: {', '.join(held)}")
+    data, cached = simulate_cached(config, objects, held)
+    print(f"      dataset {data} ({'reused from cache' if cached else 'generated'})", flush=True)
+    variants = []
+    for modality in config.modalities:
+        stages(f"train + evaluate {config.model} ({modality})") if modality == config.modalities[0] else \
+            print(f"      train + evaluate {config.model} ({modality})", flush=True)
+        variants.append(train_variant(config, data, held, modality))
+        m = variants[-1]["evaluation"]["metrics"]
+        print(f"      {modality}: held-out F1 {100 * m['f1']:.1f} %, accuracy {100 * m['accuracy']:.1f} %", flush=True)
+    stages("evaluation on held-out objects: done with training (see eval_test.json of each run)")
+    fusion = next(v for v in variants if v["modality"] == "fusion")
+    stages(f"closed loop on {', '.join(held)}: starts {', '.join(config.starts)}; "
+           f"controllers hold, {', '.join(config.controllers)}")
+    batch = run_batch(fusion["run"], held, config.starts, config.controllers, out / "control",
+                      config.experiment_config(), config.trial_config(), config.progress, load_run(fusion["run"]))
+    stages("write the report")
+    report = write_report(out / "report", config=asdict(config), data=data, data_cached=cached, held_out=held,
+                          variants=variants, batch=batch, elapsed_s=stages.elapsed)
+    print(f"report: {report.resolve()}  (total {stages.elapsed / 60:.1f} min)", flush=True)
+    return report
