@@ -54,7 +54,7 @@ def time_steps(config: TrainConfig, steps: int, warmup: int = 1) -> tuple[float,
     order = torch.randperm(len(data.train), generator=torch.Generator().manual_seed(0)).tolist()
     indices = [order[i % len(order)] for i in range((steps + warmup) * config.batch_size)]  # random, wrapping
     device = torch.device("cpu")
-    loader = make_train_loader(data.train, config.batch_size, indices, 0, device, 0)
+    loader = make_train_loader(data.train, config.batch_size, indices, config.num_workers, device, 0)
     batches = iter(loader)
     for _ in range(warmup):
         train_step(model, next(batches), optimizer, scaler, loss_fn, device, False)
@@ -88,7 +88,8 @@ def main(argv: list[str] | None = None) -> int:
                            batch_size=args.batch_size, device="cpu")
         cached = base.replace(cache_dir=str(Path(tmp) / "cache"))
         rows = [("compact_c3d, JPG decode (baseline)", base, args.steps),
-                ("compact_c3d, uint8 cache", cached, args.steps)]
+                ("compact_c3d, uint8 cache", cached, args.steps),
+                ("compact_c3d, uint8 cache, 1 loader worker", cached.replace(num_workers=1), args.steps)]
         if args.c3d_steps:
             rows.append(("c3d_vtfn, uint8 cache", cached.replace(model="c3d_vtfn"), args.c3d_steps))
         baseline = None

@@ -96,6 +96,7 @@ def _add_models(p: argparse.ArgumentParser) -> None:
     p.add_argument("--repeats", type=int, default=5, help="timed runs per measurement (median reported)")
     p.add_argument("--no-timing", action="store_true", help="only parameters and FLOPs")
     p.add_argument("--device", default="cpu", help="device for the timings, e.g. cpu or cuda")
+    p.add_argument("--threads", type=int, help="intra-op CPU threads for the timings (default: PyTorch's)")
 
 
 @command("models", "table of registered models: parameters, FLOPs per sample, CPU latency and throughput")
@@ -104,7 +105,14 @@ def _models(args) -> int:
     from graspstate.models.profile import print_models
 
     try:
-        return print_models(args.names, repeats=args.repeats, timing=not args.no_timing, device=args.device, **_model_options(args))
+        return print_models(
+            args.names,
+            repeats=args.repeats,
+            timing=not args.no_timing,
+            device=args.device,
+            threads=args.threads,
+            **_model_options(args),
+        )
     except ValueError as exc:
         print(f"graspstate models: {exc}", file=sys.stderr)
         return 2
@@ -137,6 +145,26 @@ def _export(args) -> int:
 # ------------------------------------------------------------------ training: train, evaluate, sweep
 
 
+def _training_errors(fn: Handler) -> Handler:
+    """Bad configs, data and checkpoints end with one clear line (exit 2), not a traceback."""
+
+    def wrapped(args) -> int:
+        from graspstate.data.layout import DataFormatError
+        from graspstate.training.checkpoints import CheckpointMismatchError
+        from graspstate.training.config import ConfigError
+        from graspstate.training.loop import DatasetError
+
+        try:
+            return fn(args)
+        except (ConfigError, DatasetError, CheckpointMismatchError, DataFormatError, FileExistsError,
+                FileNotFoundError, ValueError) as err:  # ValueError: e.g. an unknown model name
+            print(f"graspstate {args.command}: error: {err}", file=sys.stderr)
+            return 2
+
+    wrapped.add = fn.add
+    return wrapped
+
+
 def _add_train(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", help="dataset root in the GSA layout")
     p.add_argument("--model", help="registered model name (see 'graspstate models')")
@@ -156,6 +184,7 @@ def _add_train(p: argparse.ArgumentParser) -> None:
 
 
 @command("train", "train a model; select on validation, score test once (torchrun for several processes)")
+@_training_errors
 @arguments(_add_train)
 def _train(args) -> int:
     from graspstate.training.api import resolve_config, train
@@ -181,6 +210,7 @@ def _add_evaluate(p: argparse.ArgumentParser) -> None:
 
 
 @command("evaluate", "score a run's best model: macro P/R/F1, per class, confusion PNG, size, FLOPs, latency")
+@_training_errors
 @arguments(_add_evaluate)
 def _evaluate(args) -> int:
     from pathlib import Path
@@ -205,6 +235,7 @@ def _add_sweep(p: argparse.ArgumentParser) -> None:
 
 
 @command("sweep", "the paper's ablation Tables II-V: train every setting, tables beside the paper's numbers")
+@_training_errors
 @arguments(_add_sweep)
 def _sweep(args) -> int:
     from graspstate.training.api import resolve_config
@@ -219,7 +250,92 @@ def _sweep(args) -> int:
 
 # ------------------------------------------------------------------ sim: simulate
 
+def _add_simulate(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, help="dataset root to write (or resume) in the GSA layout")
+    p.add_argument("--objects", nargs="+", default=None, help="catalogue object names (default: all 16)")
+    p.add_argument("--trials-per-object", type=int, default=60)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=1, help="parallel worker processes")
+    p.add_argument("--image-size", type=int, default=112, help="wrist-camera frame size in pixels (square)")
+    p.add_argument("--held-out", nargs="*", default=None,
+                   help="objects kept out of training (default: the catalogue's three)")
+    p.add_argument("--catalogue", default=None, help="object catalogue YAML (default: the packaged one)")
+    p.add_argument("--trial-config", default=None, help="YAML of TrialConfig fields (timing, thresholds)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+@command("simulate", "generate (or resume) a simulated GSA dataset with physics labels")
+@arguments(_add_simulate)
+def _simulate(args) -> int:
+    from graspstate.sim.generate import GenerateOptions, format_summary, simulate
+    from graspstate.sim.objects import load_catalogue
+    from graspstate.sim.trial import TrialConfig
+
+    options = GenerateOptions(
+        trials_per_object=args.trials_per_object, seed=args.seed, workers=args.workers,
+        image_size=args.image_size, held_out=None if args.held_out is None else tuple(args.held_out),
+        progress=not args.no_progress,
+    )
+    config = TrialConfig.from_yaml(args.trial_config) if args.trial_config else TrialConfig()
+    rows = simulate(args.out, args.objects, options, config, load_catalogue(args.catalogue))
+    print(format_summary(rows))
+    return 0
+
+
 # ------------------------------------------------------------------ control: control, demo
+
+def _add_control(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--run", required=True, help="training run folder (best/, stats.json, split.json)")
+    p.add_argument("--object", help="one catalogue object; omit for the batch over the run's held-out objects")
+    p.add_argument("--start", choices=["sliding", "excessive"], help="preset (default: both in batch mode)")
+    p.add_argument("--controller", action="append", help="hold, paper, paper-corrected, adaptive "
+                   "(repeatable; default: adaptive for one object, all three in batch mode)")
+    p.add_argument("--out", help="output folder (default: RUN/control)")
+    p.add_argument("--force-quantum", type=float, help="quantise force commands (2 = the older RG2)")
+    p.add_argument("--seed", type=int, default=0)
+
+
+@command("control", "closed-loop grasp adjustment in the simulator, with and without adjustment (PNG + JSON)")
+@arguments(_add_control)
+def _control(args) -> int:
+    from graspstate.control.experiments import (
+        DEFAULT_CONTROLLERS, STARTS, ExperimentConfig, run_batch, run_control, summary_markdown,
+    )
+
+    config = ExperimentConfig(force_quantum_n=args.force_quantum, seed=args.seed)
+    if args.object:
+        if not args.start:
+            print("--start sliding|excessive is required with --object", file=sys.stderr)
+            return 2
+        if args.controller and len(args.controller) > 1:
+            print("one --controller with --object (its run is drawn against the one without adjustment)", file=sys.stderr)
+            return 2
+        result = run_control(args.run, args.object, args.start, (args.controller or ["adaptive"])[0], args.out, config)
+        for row in result["scores"]:
+            print(row)
+        print(f"plot: {result['png']}\ntraces: {result['json']}")
+        return 0
+    starts = [args.start] if args.start else list(STARTS)
+    result = run_batch(args.run, None, starts, args.controller or list(DEFAULT_CONTROLLERS), args.out, config)
+    print(summary_markdown(result["summary"]))
+    print(f"plots: {', '.join(result['pngs'])}")
+    return 0
+
+
+def _add_demo(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", help="output folder (default runs/demo)")
+    p.add_argument("--config", help="YAML of DemoConfig keys (scale of the job)")
+
+
+@command("demo", "the main job: simulate, train, evaluate, closed loop, one report")
+@arguments(_add_demo)
+def _demo(args) -> int:
+    from graspstate.control.demo import DemoConfig, run_demo
+
+    overrides = {"out": args.out} if args.out else {}
+    config = DemoConfig.from_yaml(args.config, **overrides) if args.config else DemoConfig(**overrides)
+    run_demo(config)
+    return 0
 
 
 

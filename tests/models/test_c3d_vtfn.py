@@ -81,7 +81,7 @@ def test_sequence_lengths_run_with_twice_as_many_tactile_frames(seq_len):
 
 def test_forward_backward_on_cpu_small():
     torch.manual_seed(0)
-    model = create_model("c3d_vtfn", image_size=32)
+    model = create_model("c3d_vtfn", image_size=16)
     visual, tactile = model.example_inputs(3)
     logits = model(visual, tactile)
     assert logits.shape == (3, 3) and torch.isfinite(logits).all()
@@ -102,7 +102,7 @@ def test_xavier_initialisation():
 
 
 def test_dropout_active_only_in_training():
-    model = create_model("c3d_vtfn", image_size=16)
+    model = create_model("c3d_vtfn", modality="tactile")  # fc3's dropout; the cheap variant
     visual, tactile = model.example_inputs(2)
     model.eval()
     with torch.no_grad():
@@ -121,3 +121,24 @@ def test_fast_conv_matches_reference_and_trains():
     assert torch.allclose(out, reference, atol=1e-5)
     out.sum().backward()
     assert x.grad is not None and conv.weight.grad is not None
+
+
+def test_onednn_switch_gives_the_same_outputs():
+    from graspstate.models.layers import onednn_conv
+
+    torch.manual_seed(0)
+    model = create_model("compact_c3d", image_size=32).eval()
+    visual, tactile = model.example_inputs(1)
+    from torch.utils.flop_counter import FlopCounterMode
+
+    def run() -> tuple[torch.Tensor, set[str]]:
+        with FlopCounterMode(display=False) as counter, torch.no_grad():
+            out = model(visual, tactile)
+        return out, {str(op) for op in counter.get_flop_counts()["Global"]}
+
+    fast, fast_ops = run()
+    with onednn_conv(False):
+        stock, stock_ops = run()
+    assert "aten.mkldnn_convolution" in fast_ops and "aten.convolution" not in fast_ops
+    assert "aten.mkldnn_convolution" not in stock_ops
+    assert torch.allclose(fast, stock, atol=1e-5)

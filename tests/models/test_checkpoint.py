@@ -12,7 +12,8 @@ from graspstate.models import create_model
 from graspstate.models.checkpoint import CONFIG_FILE, WEIGHTS_FILE, load_model, read_config, save_model
 from tests.models.helpers import SMALL_IMAGE, build, config_id, lively, small_configs
 
-FUSION_CONFIGS = [c for c in small_configs() if c["modality"] == "fusion"]
+# late_fusion's tensors are C3D-VTFN's branches plus small heads: saving C3D-VTFN once covers them.
+FUSION_CONFIGS = [c for c in small_configs() if c["modality"] == "fusion" and c["name"] != "late_fusion"]
 
 
 @pytest.mark.parametrize("config", FUSION_CONFIGS, ids=config_id)

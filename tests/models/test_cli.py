@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import onnx
+import torch
 
 from graspstate.cli import main
 from graspstate.models import create_model, list_models
@@ -17,7 +18,10 @@ def test_models_table_lists_every_model(capsys):
 
 
 def test_models_table_with_timing_and_skipped_families(capsys):
-    assert main(["models", "compact_c3d", "late_fusion", "--modality", "tactile", "--image-size", "16", "--repeats", "1"]) == 0
+    threads = torch.get_num_threads()
+    args = ["models", "compact_c3d", "late_fusion", "--modality", "tactile", "--image-size", "16", "--repeats", "1"]
+    assert main([*args, "--threads", "1"]) == 0
+    assert torch.get_num_threads() == threads  # restored
     out = capsys.readouterr().out
     assert "timing on cpu" in out
     row = next(line for line in out.splitlines() if line.startswith("compact_c3d")).split()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 
 import pytest
@@ -13,6 +14,13 @@ from graspstate.models.registry import build_config
 from tests.models.helpers import SMALL_IMAGE, build, config_id, small_configs
 
 CONFIGS = small_configs()
+
+
+@functools.lru_cache(maxsize=None)
+def _eval_model(key: tuple) -> torch.nn.Module:
+    """One instance per config for the read-only tests (C3D-VTFN is costly to initialise)."""
+    torch.manual_seed(0)
+    return build(dict(key)).eval()
 
 
 def test_registered_names():
@@ -33,8 +41,7 @@ def test_config_rebuilds_the_same_model(config):
 @pytest.mark.parametrize("config", CONFIGS, ids=config_id)
 @pytest.mark.parametrize("batch_size", [1, 3])
 def test_forward_any_batch_and_single_modality_ignores_none(config, batch_size):
-    torch.manual_seed(0)
-    model = build(config).eval()
+    model = _eval_model(tuple(sorted(config.items())))
     visual, tactile = model.example_inputs(batch_size)
     assert (visual is None) == (config["modality"] == "tactile")
     assert (tactile is None) == (config["modality"] == "visual")
@@ -43,7 +50,11 @@ def test_forward_any_batch_and_single_modality_ignores_none(config, batch_size):
     assert logits.shape == (batch_size, 3) and torch.isfinite(logits).all()
 
 
-@pytest.mark.parametrize("config", [c for c in CONFIGS if c["name"] != "c3d_vtfn"], ids=config_id)
+# C3D-VTFN's fusion variant is checked in test_c3d_vtfn; its tactile one is cheap.
+LEARNING = [c for c in CONFIGS if c["name"] != "c3d_vtfn" or c["modality"] == "tactile"]
+
+
+@pytest.mark.parametrize("config", LEARNING, ids=config_id)
 def test_every_parameter_learns(config):
     """One backward pass reaches every parameter: no branch is built but left unused."""
     torch.manual_seed(0)
@@ -55,7 +66,8 @@ def test_every_parameter_learns(config):
 
 @pytest.mark.parametrize("name", ["c3d_vtfn", "cnn_lstm", "compact_c3d", "late_fusion"])
 def test_wrong_shapes_name_expected_and_received(name):
-    model = create_model(name, image_size=SMALL_IMAGE)
+    with torch.device("meta"):  # the checks run before any computation
+        model = create_model(name, image_size=SMALL_IMAGE)
     visual, tactile = model.example_inputs(2)
     with pytest.raises(ValueError, match=r"visual input: expected shape \[N, 3, 5, 16, 16\], received \[2, 3, 4, 16, 16\]"):
         model(visual[:, :, :4], tactile)

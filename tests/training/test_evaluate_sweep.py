@@ -100,3 +100,24 @@ def test_sweep_cli_writes_tables_in_the_paper_layout(tmp_path, cache_dir):
         assert (out / "modality" / setting / "result.json").is_file()
     tactile_size, fusion_size = (float(v) for v in list(csv.reader((out / "modality.csv").open()))[4][1::4])
     assert tactile_size < fusion_size
+
+
+def test_sweep_reuses_a_finished_column_and_redoes_a_changed_one(tmp_path):
+    from graspstate.training.sweep import run_setting
+
+    calls = []
+
+    def fake_train(config, out, progress):
+        calls.append(config.epochs)
+        out.mkdir(parents=True)
+        (out / "config.yaml").write_text(config.to_yaml())
+        (out / "result.json").write_text(json.dumps({"test": {"f1": config.epochs / 10}}))
+
+    config = TrainConfig(model="compact_c3d", epochs=2)
+    assert run_setting(config, tmp_path / "col", fake_train, False)["test"]["f1"] == 0.2
+    assert run_setting(config, tmp_path / "col", fake_train, False)["test"]["f1"] == 0.2
+    assert calls == [2]  # the finished column was reused
+    assert run_setting(config.replace(epochs=3), tmp_path / "col", fake_train, False)["test"]["f1"] == 0.3
+    (tmp_path / "col" / "result.json").unlink()  # an interrupted column
+    run_setting(config.replace(epochs=3), tmp_path / "col", fake_train, False)
+    assert calls == [2, 3, 3]

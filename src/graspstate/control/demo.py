@@ -202,7 +202,7 @@ def run_demo(config: DemoConfig = DemoConfig()) -> Path:
     from graspstate.control.experiments import load_run, run_batch
     from graspstate.control.report import write_report
 
-    stages = _Stages(5)
+    stages = _Stages(4)
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     objects, held = choose_objects(config)
@@ -210,14 +210,13 @@ def run_demo(config: DemoConfig = DemoConfig()) -> Path:
            f"held out: {', '.join(held)}")
     data, cached = simulate_cached(config, objects, held)
     print(f"      dataset {data} ({'reused from cache' if cached else 'generated'})", flush=True)
+    stages(f"train {config.model} ({', '.join(config.modalities)}) and evaluate on the held-out objects")
     variants = []
     for modality in config.modalities:
-        stages(f"train + evaluate {config.model} ({modality})") if modality == config.modalities[0] else \
-            print(f"      train + evaluate {config.model} ({modality})", flush=True)
+        print(f"      {modality}: training", flush=True)
         variants.append(train_variant(config, data, held, modality))
         m = variants[-1]["evaluation"]["metrics"]
         print(f"      {modality}: held-out F1 {100 * m['f1']:.1f} %, accuracy {100 * m['accuracy']:.1f} %", flush=True)
-    stages("evaluation on held-out objects: done with training (see eval_test.json of each run)")
     fusion = next(v for v in variants if v["modality"] == "fusion")
     stages(f"closed loop on {', '.join(held)}: starts {', '.join(config.starts)}; "
            f"controllers hold, {', '.join(config.controllers)}")

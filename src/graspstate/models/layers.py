@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import dataclasses
 from collections import OrderedDict
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar, Sequence
+from typing import Any, ClassVar, Iterator, Sequence
 
 import torch
 from torch import nn
@@ -174,6 +175,20 @@ def _mkldnn_conv_flop(x_shape, w_shape, _bias, _padding, _stride, _dilation, _gr
     return conv_flop_count(x_shape, w_shape, out_shape, transposed=False)
 
 
+_ONEDNN_CONV = True
+
+
+@contextmanager
+def onednn_conv(enabled: bool) -> Iterator[None]:
+    """Switch ``Conv3d``'s direct oneDNN path on or off (to benchmark against PyTorch's own choice)."""
+    global _ONEDNN_CONV
+    previous, _ONEDNN_CONV = _ONEDNN_CONV, enabled
+    try:
+        yield
+    finally:
+        _ONEDNN_CONV = previous
+
+
 class Conv3d(nn.Conv3d):
     """``nn.Conv3d`` that always takes oneDNN's kernels for float32 on CPU.
 
@@ -190,7 +205,8 @@ class Conv3d(nn.Conv3d):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if (
-            x.device.type == "cpu"
+            _ONEDNN_CONV
+            and x.device.type == "cpu"
             and x.dtype == torch.float32
             and self.padding_mode == "zeros"
             and not isinstance(self.padding, str)

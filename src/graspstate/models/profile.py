@@ -160,7 +160,12 @@ def format_table(profiles: Sequence[ModelProfile]) -> str:
 
 
 def print_models(
-    names: Sequence[str] | None = None, repeats: int = 5, timing: bool = True, device: str = "cpu", **config: Any
+    names: Sequence[str] | None = None,
+    repeats: int = 5,
+    timing: bool = True,
+    device: str = "cpu",
+    threads: int | None = None,
+    **config: Any,
 ) -> int:
     """``graspstate models``: print the cost table of every registered model; 0 on success.
 
@@ -179,9 +184,17 @@ def print_models(
             skipped.append(f"{name}: {exc}")
     if not usable:
         raise ValueError("no model accepts these options:\n  " + "\n  ".join(skipped))
-    if timing:
-        print(f"timing on {device} with {torch.get_num_threads()} threads, median of {repeats} runs", flush=True)
-    print(format_table(profile_all(usable, repeats=repeats, timing=timing, device=device, **config)))
+    if threads is not None and threads < 1:
+        raise ValueError(f"threads: expected >= 1, received {threads}")
+    previous = torch.get_num_threads()
+    try:
+        if threads is not None:
+            torch.set_num_threads(threads)  # on a busy machine, fewer threads than cores time more stably
+        if timing:
+            print(f"timing on {device} with {torch.get_num_threads()} threads, median of {repeats} runs", flush=True)
+        print(format_table(profile_all(usable, repeats=repeats, timing=timing, device=device, **config)))
+    finally:
+        torch.set_num_threads(previous)
     for note in skipped:
         print(f"skipped {note}")
     return 0

@@ -39,7 +39,7 @@ from graspstate.sim.trial import (
     APPROPRIATE, EXCESSIVE, SLIDING, TrialConfig, TrialOutcome, run_trial,
 )
 
-CALIBRATION_FORCES = (3.0, 5.0, 8.0, 11.0, 15.0, 20.0, 27.0, 40.0)
+CALIBRATION_FORCES = (3.0, 4.5, 6.0, 7.5, 9.0, 11.0, 14.0, 18.0, 25.0, 40.0)
 MANIFEST_JSON, MANIFEST_CSV, CALIBRATION_JSON = "manifest.json", "manifest.csv", "calibration.json"
 OUTCOME_EXTRA = "trial_outcome"  # per-case .npy: label, max slip, peak/final deformation, limit, lift, seed
 OUTCOME_FIELDS = ("label", "max_slip_mm", "peak_deformation_mm", "final_deformation_mm",
@@ -75,7 +75,7 @@ class Calibration:
     object: str
     slip_force_n: float  # least force with no slip above it
     damage_force_n: float  # force whose peak squeeze reaches the damage limit
-    stiffness_n_per_mm: float  # slope of force over peak squeeze
+    stiffness_n_per_mm: float  # slope of force over peak squeeze (a summary for the manifest)
     forces: tuple[float, ...]
     max_slip_mm: tuple[float, ...]
     peak_deformation_mm: tuple[float, ...]
@@ -103,6 +103,11 @@ class Calibration:
                    tuple(slip.tolist()), tuple(deform.tolist()))
 
 
+    def squeeze_at(self, force_n: float) -> float:
+        """Peak squeeze (mm) a force-limited grasp reaches at ``force_n`` (interpolated sweep)."""
+        return float(np.interp(force_n, self.forces, np.maximum.accumulate(self.peak_deformation_mm)))
+
+
 def _calibration_job(job: tuple[ObjectSpec, float, int, TrialConfig]) -> TrialOutcome:
     spec, force, seed, config = job
     return run_trial(spec, 0.0, force, seed=seed, config=config, render=False).outcome
@@ -121,9 +126,14 @@ class PlannedTrial:
     mechanism: str  # "force" (force-limited) or "width" (width-limited)
 
 
+def _between(rng: np.random.Generator, lo: float, hi: float) -> float:
+    """Uniform in [lo, hi]; an empty range collapses to ``lo`` (the physics still decides the label)."""
+    return float(rng.uniform(lo, hi)) if hi > lo else float(lo)
+
+
 def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int) -> list[PlannedTrial]:
     """Presets for ``n_trials`` trials aiming at sliding / appropriate / excessive in turn."""
-    w0, k = spec.width_mm, cal.stiffness_n_per_mm
+    w0 = spec.width_mm
     f_slip, f_dmg = cal.slip_force_n, cal.damage_force_n
     lo_f, hi_f = MIN_FORCE_N, MAX_FORCE_N
     if not (lo_f < f_slip < f_dmg < hi_f):
@@ -138,24 +148,24 @@ def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int) ->
         for _attempt in range(200):
             mech = "width" if rng.random() < 0.35 and target != EXCESSIVE else "force"
             if target == SLIDING and mech == "force":
-                force = rng.uniform(lo_f, max(lo_f + 0.5, 0.85 * f_slip))
+                force = _between(rng, lo_f, max(lo_f + 0.5, 0.85 * f_slip))
             elif target == SLIDING:  # grip too loose: target width just inside the object
-                force = rng.uniform(f_slip, hi_f)
+                force = _between(rng, f_slip, hi_f)
             elif target == APPROPRIATE and mech == "force":
-                force = rng.uniform(1.15 * f_slip + 0.5, max(1.15 * f_slip + 1.0, 0.9 * f_dmg))
+                force = _between(rng, 1.15 * f_slip + 0.5, max(1.15 * f_slip + 1.0, 0.9 * f_dmg))
             elif target == APPROPRIATE:  # high force, but the width stops the squeeze short of damage
-                force = rng.uniform(1.2 * f_dmg, hi_f)
+                force = _between(rng, min(1.2 * f_dmg, hi_f), hi_f)
             else:
-                force = rng.uniform(1.12 * f_dmg + 0.5, hi_f)
+                force = _between(rng, min(1.12 * f_dmg + 0.5, hi_f), hi_f)
             force = int(np.clip(round(force), lo_f, hi_f))
             if mech == "force":
-                squeeze = force / k
-                width = rng.uniform(max(0.0, w0 - 1.6 * squeeze - 15.0), max(0.0, w0 - 1.3 * squeeze - 3.0))
+                squeeze = cal.squeeze_at(force)
+                width = _between(rng, max(0.0, w0 - 1.6 * squeeze - 15.0), max(0.0, w0 - 1.3 * squeeze - 3.0))
             elif target == SLIDING:
-                width = w0 - rng.uniform(0.3, 1.5)
+                width = w0 - _between(rng, 0.3, 1.5)
             else:
-                lo_d, hi_d = 1.4 * f_slip / k + 1.0, 0.8 * spec.damage_limit_mm
-                width = w0 - rng.uniform(lo_d, max(lo_d, hi_d))
+                lo_d, hi_d = cal.squeeze_at(1.5 * f_slip) + 0.5, 0.85 * spec.damage_limit_mm
+                width = w0 - _between(rng, lo_d, max(lo_d, hi_d))
             width = float(np.clip(round(width, 2), 0.0, MAX_WIDTH_MM))
             key = (format_width(width), force)
             if key not in used:
@@ -243,13 +253,14 @@ def _pool_map(fn, jobs: list, workers: int, desc: str, progress: bool):
 def calibrate_objects(root: Path, specs: list[ObjectSpec], opts: GenerateOptions, config: TrialConfig) -> dict[str, Calibration]:
     """Force sweeps of the objects not yet calibrated under ``root`` (cached in calibration.json)."""
     path = root / CALIBRATION_JSON
-    key = {"seed": opts.seed, "config": asdict(config), "forces": list(CALIBRATION_FORCES)}
+    as_json = lambda obj: json.loads(json.dumps(obj))  # noqa: E731 - compare like the cached JSON
+    key = as_json({"seed": opts.seed, "config": asdict(config), "forces": list(CALIBRATION_FORCES)})
     cached = json.loads(path.read_text()) if path.exists() else {}
     cals = {}
     todo = []
     for spec in specs:
         entry = cached.get(spec.name)
-        if entry and entry.get("key") == key and entry.get("spec") == asdict(spec):
+        if entry and entry.get("key") == key and entry.get("spec") == as_json(asdict(spec)):
             cals[spec.name] = Calibration(**{k: tuple(v) if isinstance(v, list) else v for k, v in entry["calibration"].items()})
         else:
             todo.append(spec)
@@ -271,13 +282,35 @@ def _calibration_job_indexed(item: tuple[int, tuple]) -> tuple[int, TrialOutcome
     return i, _calibration_job(job)
 
 
-def write_manifest(root: Path, rows: list[dict], split: dict, calibration: dict[str, Calibration]) -> None:
-    """manifest.json (rows + split + calibration) and manifest.csv (rows), both atomically."""
+def run_settings(options: GenerateOptions, config: TrialConfig) -> dict:
+    """What must stay the same for a resumed run to add to an existing dataset."""
+    return {"seed": options.seed, "image_size": options.image_size, "trial_config": asdict(config)}
+
+
+def check_resumable(root: Path, settings: dict) -> None:
+    """Refuse to mix settings in one dataset: a rerun may add trials or objects, nothing else."""
+    path = root / MANIFEST_JSON
+    if not path.exists():
+        return
+    try:
+        previous = json.loads(path.read_text()).get("settings", {})
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: unreadable manifest ({exc}); move it away to start over") from exc
+    for key, value in settings.items():
+        if key in previous and previous[key] != json.loads(json.dumps(value)):
+            what = "trial config" if key == "trial_config" else key
+            raise ValueError(f"{path}: this dataset was generated with a different {what} "
+                             f"({previous[key]} vs {value}); resume with the same settings or use a new --out")
+
+
+def write_manifest(root: Path, rows: list[dict], split: dict, calibration: dict[str, Calibration],
+                   settings: dict) -> None:
+    """manifest.json (settings + split + calibration + rows) and manifest.csv (rows), atomically."""
     rows = sorted(rows, key=lambda r: (r["object"], r["trial"]))
     held = set(split["test"])
     for r in rows:
         r["held_out"] = r["object"] in held
-    doc = {"split": split, "calibration": {k: asdict(v) for k, v in calibration.items()}, "trials": rows}
+    doc = {"settings": settings, "split": split, "calibration": {k: asdict(v) for k, v in calibration.items()}, "trials": rows}
     atomic_write_text(root / MANIFEST_JSON, json.dumps(doc, indent=1))
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(MANIFEST_COLUMNS), lineterminator="\n")
@@ -297,6 +330,8 @@ def simulate(out: os.PathLike | str, objects: list[str] | None = None, options: 
     for name in held:
         catalogue.get(name)  # unknown held-out names fail here, naming the catalogue's objects
     split = {"train": [n for n in catalogue.objects if n not in held], "test": held}
+    settings = run_settings(options, config)
+    check_resumable(root, settings)
     cals = calibrate_objects(root, specs, options, config)
     plans = [p for s in specs for p in plan_object(s, cals[s.name], options.trials_per_object, options.seed)]
     by_name = {s.name: s for s in specs}
@@ -307,9 +342,25 @@ def simulate(out: os.PathLike | str, objects: list[str] | None = None, options: 
             rows.append(_row_from_disk(p, folder))
         else:
             todo.append((root, by_name[p.object], p, options.image_size, config))
-    write_manifest(root, rows, split, cals)
+    write_manifest(root, rows, split, cals, settings)
     for i, row in enumerate(_pool_map(_trial_job, todo, options.workers, "simulate", options.progress)):
         rows.append(row)
         if i % 10 == 9 or i == len(todo) - 1:
-            write_manifest(root, rows, split, cals)
+            write_manifest(root, rows, split, cals, settings)
     return sorted(rows, key=lambda r: (r["object"], r["trial"]))
+
+
+def format_summary(rows: list[dict]) -> str:
+    """Per-object label counts (sliding / appropriate / excessive) and the held-out marks."""
+    counts: dict[str, list[int]] = {}
+    held: dict[str, bool] = {}
+    for r in rows:
+        counts.setdefault(r["object"], [0, 0, 0])[int(r["label"])] += 1
+        held[r["object"]] = bool(r.get("held_out", False))
+    lines = [f"{'object':14s} {'sliding':>8s} {'approp.':>8s} {'excess.':>8s}  split"]
+    for name in sorted(counts):
+        s, a, e = counts[name]
+        lines.append(f"{name:14s} {s:8d} {a:8d} {e:8d}  {'test' if held[name] else 'train'}")
+    tot = np.sum(list(counts.values()), axis=0) if counts else np.zeros(3, int)
+    lines.append(f"{'total':14s} {tot[0]:8d} {tot[1]:8d} {tot[2]:8d}")
+    return "\n".join(lines)

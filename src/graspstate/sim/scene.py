@@ -83,7 +83,6 @@ def build_mjcf(spec: ObjectSpec, variation: SceneVariation = SceneVariation(), i
     young = spec.young_pa * variation.young_scale
     friction = spec.friction * variation.friction_scale
     mass = spec.mass_kg * variation.mass_scale
-    shape = {"box": "box", "cylinder": "cylinder", "ellipsoid": "ellipsoid"}[spec.shape]
     lx, ly = variation.light_offset
     return f"""
 <mujoco model="graspstate_rig_{spec.name}">
@@ -118,7 +117,7 @@ def build_mjcf(spec: ObjectSpec, variation: SceneVariation = SceneVariation(), i
         <geom name="link_right" type="box" size="{_fmt(pt * 0.8, pw * 0.7, 0.04)}" pos="{pt * 0.2:.6g} 0 {ph + 0.04:.6g}" mass="0.02" rgba="0.6 0.6 0.62 1" contype="0" conaffinity="0"/>
       </body>
     </body>
-    <flexcomp name="object" type="{shape}" dim="3" dof="trilinear" count="{counts[0]} {counts[1]} {counts[2]}"
+    <flexcomp name="object" type="{spec.shape}" dim="3" dof="trilinear" count="{counts[0]} {counts[1]} {counts[2]}"
               spacing="{_fmt(*spacing)}" radius="{r:.6g}" mass="{mass:.6g}" material="obj_mat"
               pos="{_fmt(ox, oy, oz)}" euler="0 0 {variation.yaw_deg:.6g}">
       <elasticity young="{young:.6g}" poisson="{spec.poisson:.6g}" damping="{spec.damping:.6g}"/>

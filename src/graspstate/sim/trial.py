@@ -14,6 +14,7 @@ exceeded the object's damage limit, else *appropriate*.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -77,11 +78,20 @@ class TrialConfig:
 
     @classmethod
     def from_yaml(cls, path) -> "TrialConfig":
-        raw = yaml.safe_load(open(path)) or {}
+        """Fields from a YAML mapping; unknown or non-numeric fields fail naming the file."""
+        try:
+            raw = yaml.safe_load(Path(path).read_text()) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ValueError(f"{path}: cannot read the trial config ({exc})") from exc
+        if not isinstance(raw, dict):
+            raise ValueError(f"{path}: expected a mapping of TrialConfig fields")
         unknown = sorted(set(raw) - {f.name for f in fields(cls)})
         if unknown:
             raise ValueError(f"{path}: unknown TrialConfig field(s) {unknown}")
-        return cls(**{k: float(v) for k, v in raw.items()})
+        try:
+            return cls(**{k: float(v) for k, v in raw.items()})
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{path}: {exc}") from exc
 
 
 @dataclass(frozen=True)
@@ -168,6 +178,11 @@ class GraspSession:
         self._act = {n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in ("finger_left", "finger_right", "lift")}
         self._qadr = {n: m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)] for n in ("finger_left", "finger_right", "lift")}
         self._pad_right = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "pad_right")
+        # trilinear node bodies object_<i>_<j>_<k>: the first four have i = 0 (the -x face)
+        self._node_bodies = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"object_{i}_{j}_{k}")
+                                      for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+        if np.any(self._node_bodies < 0):
+            raise RuntimeError("the object flex has no trilinear node bodies object_<i>_<j>_<k>")
         self.pad = TaxelPad(m, "pad_left", inward_axis=1.0, noise_n=config.tactile_noise_n, rng=rng)
         self.camera = WristCamera(m, image_size) if render else None
         self.image_size = int(image_size)
@@ -208,8 +223,10 @@ class GraspSession:
 
     # ------------------------------------------------------------------ measurements
     def _object_extent_x(self) -> float:
-        x = self.data.flexvert_xpos[:, 0]
-        return 1000.0 * float(x.max() - x.min())
+        """The object's width along its own grasp axis (mm): the distance between the -x and +x
+        faces of the trilinear node box, so a yawed or rotating object does not read as squeezed."""
+        nodes = self.data.xpos[self._node_bodies]
+        return 1000.0 * float(np.linalg.norm(nodes[4:].mean(0) - nodes[:4].mean(0)))
 
     def _object_z(self) -> float:
         return 1000.0 * float(self.data.flexvert_xpos[:, 2].mean())

@@ -2,14 +2,12 @@
 
 Reports accuracy and macro precision / recall / F1 (the authors' averaging), per-class figures,
 the confusion matrix normalised per true class (PNG), size in millions of parameters, FLOPs per
-window and single-window latency. Writes ``eval_<split>.json`` and ``eval_<split>.md`` in the run.
+window and single-window latency (``models.profile``). Writes ``eval_<split>.json`` and ``eval_<split>.md`` in the run.
 """
 
 from __future__ import annotations
 
 import json
-import statistics
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,44 +23,6 @@ from graspstate.training.metrics import Metrics, plot_confusion
 SPLITS = ("train", "val", "test")
 
 
-def count_parameters(model: nn.Module) -> int:
-    return sum(p.numel() for p in model.parameters())
-
-
-def count_flops(model: nn.Module, visual: torch.Tensor | None, tactile: torch.Tensor | None) -> int:
-    """Floating-point operations of one forward pass (a multiply-add counts 2), via torch's counter."""
-    from torch.utils.flop_counter import FlopCounterMode
-
-    was_training = model.training
-    model.eval()
-    try:
-        with torch.no_grad(), FlopCounterMode(display=False) as counter:
-            model(visual, tactile)
-    finally:
-        model.train(was_training)
-    return int(counter.get_total_flops())
-
-
-def measure_latency_ms(model: nn.Module, visual: torch.Tensor | None, tactile: torch.Tensor | None,
-                       repeats: int = 20, warmup: int = 3) -> float:
-    """Median wall time of one forward pass on one window, in milliseconds."""
-    was_training = model.training
-    model.eval()
-    times = []
-    try:
-        with torch.no_grad():
-            for i in range(warmup + repeats):
-                start = time.perf_counter()
-                model(visual, tactile)
-                if visual is not None and visual.is_cuda:
-                    torch.cuda.synchronize()
-                if i >= warmup:
-                    times.append((time.perf_counter() - start) * 1000.0)
-    finally:
-        model.train(was_training)
-    return statistics.median(times)
-
-
 @dataclass
 class ModelCost:
     params: int
@@ -74,12 +34,12 @@ class ModelCost:
                 "gflops": self.flops / 1e9, "latency_ms": self.latency_ms}
 
 
-def model_cost(model: nn.Module, device: torch.device, repeats: int = 20) -> ModelCost:
-    """Size, FLOPs and batch-1 latency of a model built by ``models.create_model``."""
-    generator = torch.Generator().manual_seed(0)
-    visual, tactile = model.example_inputs(1, device=device, generator=generator)
-    return ModelCost(count_parameters(model), count_flops(model, visual, tactile),
-                     measure_latency_ms(model, visual, tactile, repeats=repeats))
+def model_cost(model: nn.Module, repeats: int = 20) -> ModelCost:
+    """Size, FLOPs and batch-1 latency (on the model's device) via ``models.profile``."""
+    from graspstate.models.profile import count_flops, count_parameters, forward_seconds
+
+    return ModelCost(count_parameters(model), count_flops(model, batch_size=1),
+                     1000.0 * forward_seconds(model, batch_size=1, repeats=repeats))
 
 
 def load_run_config(run: Path) -> TrainConfig:
@@ -146,7 +106,7 @@ def evaluate_run(run: Path | str, data: Path | str | None = None, split: str = "
     model.to(device)
     metrics = score_dataset(model, dataset, 2 * config.batch_size, device, config.amp and device.type == "cuda",
                             progress, f"evaluate {split}")
-    cost = model_cost(model, device, latency_repeats)
+    cost = model_cost(model, latency_repeats)
     figure = plot_confusion(np.array(metrics.confusion), run / f"confusion_{split}.png",
                             title=f"{config.model} · {split}")
     extra = {"run": str(run), "model": config.model, "split": split, "windows": metrics.count,

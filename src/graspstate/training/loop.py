@@ -24,6 +24,7 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler, Sampler
 from tqdm.auto import tqdm
 
 from graspstate.data.layout import LABELS
+from graspstate.models.layers import xavier_init  # the paper's init: Xavier-uniform weights, zero biases
 from graspstate.training import checkpoints as ckpt
 from graspstate.training.config import ConfigError, TrainConfig
 from graspstate.training.distributed import (
@@ -117,16 +118,6 @@ def check_run_data(data: RunData, num_classes: int = len(LABELS)) -> None:
     if missing:
         raise DatasetError(f"class(es) {', '.join(missing)} missing from the training split: "
                            "a classifier cannot learn a class it never sees; add cases or change the split")
-
-
-def xavier_init(model: nn.Module) -> nn.Module:
-    """The paper's initialisation: Xavier-uniform weights and zero biases for conv and linear layers."""
-    for module in model.modules():
-        if isinstance(module, (nn.Conv1d, nn.Conv2d, nn.Conv3d, nn.Linear)):
-            nn.init.xavier_uniform_(module.weight)
-            if module.bias is not None:
-                nn.init.zeros_(module.bias)
-    return model
 
 
 def seed_everything(seed: int) -> None:
@@ -326,6 +317,7 @@ class Trainer:
             epochs.set_postfix(val_f1=f"{val.f1:.3f}", best=st.best_epoch)
             if stopped_early:
                 break
+        self.logger.write(st.history)  # also when resuming a run killed between its last two writes
         self.logger.close()
         self.ctx.barrier()
         test = self._final_test()

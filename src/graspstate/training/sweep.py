@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
-import torch
 
 from graspstate.training import checkpoints as ckpt
 from graspstate.training.config import ConfigError, TrainConfig
@@ -172,9 +171,8 @@ def run_setting(config: TrainConfig, run_dir: Path, train_fn: Callable[..., Any]
 def sweep(base: TrainConfig, tables: list[str], out: Path | str, scale: SweepScale = SCALES["full"],
           progress: bool = True, train_fn: Callable[..., Any] | None = None) -> dict[str, Path]:
     """Run the named tables (or ``all``); returns the markdown path per table."""
-    from graspstate.models.registry import create_model
+    from graspstate.models.profile import count_parameters_of
     from graspstate.training.data_setup import model_options
-    from graspstate.training.evaluate import count_parameters
     from graspstate.training.metrics import plot_confusion
 
     if train_fn is None:
@@ -194,8 +192,7 @@ def sweep(base: TrainConfig, tables: list[str], out: Path | str, scale: SweepSca
             run_dir = out / name / str(setting)
             result = run_setting(config, run_dir, train_fn, progress)
             test = result["test"]
-            with torch.device("meta"):  # counting parameters needs no real weights
-                size = count_parameters(create_model(config.model, **model_options(config))) / 1e6
+            size = count_parameters_of(config.model, **model_options(config)) / 1e6
             plot_confusion(np.array(test["confusion"]), out / name / f"confusion_{setting}.png",
                            title=f"{table.title.split(':')[0]}: {setting} ({scale.name})")
             columns.append({"setting": setting, "index": index, "image_size": config.image_size,

@@ -1,0 +1,190 @@
+"""The main job's report: one self-contained folder with ``report.md`` and its PNGs.
+
+Sections: dataset summary, metrics of each modality variant on the held-out objects, confusion
+matrices, the modality comparison, the closed-loop curves (the paper's Figs. 7-8) and success rates
+per controller and start. Every figure is copied or drawn into the report folder, so the folder
+can be moved or attached as a whole.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from graspstate.control.experiments import summary_markdown
+from graspstate.data.layout import LABELS
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> str:
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    fig.savefig(tmp, dpi=110)
+    _pyplot().close(fig)
+    tmp.replace(path)
+    return path.name
+
+
+def _copy(src: Path | str, dst: Path) -> str:
+    tmp = dst.with_name(f".{dst.name}.tmp")
+    shutil.copyfile(src, tmp)
+    tmp.replace(dst)
+    return dst.name
+
+
+def plot_dataset(rows: Sequence[Any], held: Sequence[str], path: Path) -> str:
+    """Stacked bars of cases per label per object (held-out objects marked with *)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(max(5.0, 0.55 * len(rows) + 2), 3.2))
+    names = [f"{r.object}*" if r.object in held else r.object for r in rows]
+    bottom = np.zeros(len(rows))
+    for k, label in enumerate(LABELS):
+        counts = np.array([r.cases_per_label[k] for r in rows], float)
+        ax.bar(names, counts, bottom=bottom, label=label, color=f"C{k}")
+        bottom += counts
+    ax.set_ylabel("cases")
+    ax.set_title("simulated dataset: cases per label (* held out)", fontsize=10)
+    ax.legend(fontsize=7)
+    ax.tick_params(axis="x", rotation=45, labelsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_modalities(variants: Sequence[dict], path: Path) -> str:
+    """Grouped bars of held-out precision / recall / F1 per modality (the paper's Table V)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.5, 3.2))
+    metrics = ("precision", "recall", "f1")
+    x = np.arange(len(variants))
+    for k, name in enumerate(metrics):
+        values = [100 * v["evaluation"]["metrics"][name] for v in variants]
+        ax.bar(x + (k - 1) * 0.27, values, 0.27, label=name)
+    ax.set_xticks(x, [v["modality"] for v in variants])
+    ax.set_ylim(0, 100)
+    ax.set_ylabel("% (macro, held-out objects)")
+    ax.set_title("modality comparison", fontsize=10)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_success(summary: Sequence[dict], path: Path) -> str:
+    """Success rate per controller, one bar group per start."""
+    plt = _pyplot()
+    controllers = sorted({r["controller"] for r in summary}, key=lambda c: (c != "hold", c))
+    starts = sorted({r["start"] for r in summary})
+    fig, ax = plt.subplots(figsize=(5.5, 3.2))
+    x = np.arange(len(controllers))
+    width = 0.8 / max(len(starts), 1)
+    for k, start in enumerate(starts):
+        rate = {r["controller"]: r["success_rate"] for r in summary if r["start"] == start}
+        ax.bar(x + (k - (len(starts) - 1) / 2) * width, [100 * rate.get(c, np.nan) for c in controllers], width,
+               label=f"{start} start")
+    ax.set_xticks(x, ["without adjustment" if c == "hold" else c for c in controllers], fontsize=8)
+    ax.set_ylim(0, 100)
+    ax.set_ylabel("success rate (%)")
+    ax.set_title("closed loop on held-out objects", fontsize=10)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _pct(v: float | None) -> str:
+    return "–" if v is None else f"{100 * v:.1f}"
+
+
+def _dataset_section(data: Path, held: Sequence[str], out: Path) -> list[str]:
+    from graspstate.data.summary import summarize
+
+    rows = summarize(data)
+    lines = ["## Dataset", "", f"Simulated GSA layout at `{data}`.", "",
+             "| object | split | cases | sliding | appropriate | excessive | camera frames | tactile frames |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        vf = f"{min(r.visual_frames)}-{max(r.visual_frames)}" if r.visual_frames else "–"
+        tf = f"{min(r.tactile_frames)}-{max(r.tactile_frames)}" if r.tactile_frames else "–"
+        lines.append(f"| {r.object} | {'test' if r.object in held else 'train/val'} | {sum(r.cases_per_label)} | "
+                     + " | ".join(str(c) for c in r.cases_per_label) + f" | {vf} | {tf} |")
+    totals = np.sum([r.cases_per_label for r in rows], axis=0) if rows else np.zeros(3, int)
+    lines += [f"| **total** | | {int(totals.sum())} | " + " | ".join(str(int(c)) for c in totals) + " | | |", ""]
+    if rows:
+        lines += [f"![cases per label]({plot_dataset(rows, held, out / 'dataset.png')})", ""]
+    return lines
+
+
+def _model_section(variants: Sequence[dict], out: Path) -> list[str]:
+    lines = ["## Grasp state assessment on held-out objects", "",
+             "Macro averages over the three classes (the paper's convention); windows of the held-out objects only.", "",
+             "| model | modality | accuracy | precision | recall | F1 | params (M) | latency (ms) | best epoch | train (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for v in variants:
+        ev = v["evaluation"]
+        m, cost = ev["metrics"], ev.get("cost", {})
+        lines.append(f"| {ev.get('model', '')} | {v['modality']} | {_pct(m['accuracy'])} | {_pct(m['precision'])} | "
+                     f"{_pct(m['recall'])} | {_pct(m['f1'])} | {cost.get('params_m', float('nan')):.3f} | "
+                     f"{cost.get('latency_ms', float('nan')):.2f} | {v['best_epoch']} | {v['train_seconds']:.0f} |")
+    lines += ["", f"![modality comparison]({plot_modalities(variants, out / 'modalities.png')})", "",
+              "### Confusion matrices (normalised per true class)", ""]
+    for v in variants:
+        png = v["evaluation"].get("confusion_png")
+        if png and Path(png).is_file():
+            name = _copy(png, out / f"confusion_{v['modality']}.png")
+            lines.append(f"![{v['modality']}]({name})")
+    return lines + [""]
+
+
+def _control_section(batch: dict, out: Path) -> list[str]:
+    summary = batch["summary"]
+    lines = ["## Closed-loop grasp adjustment (paper section IV-C)", "",
+             "The fusion model assesses every camera tick; the controller adjusts width and force while the "
+             "object is lifted. *hold* = without adjustment. *paper* is the rule as printed (excessive -> "
+             "w+1, f+1: raises force on a crushing grasp), *paper-corrected* lowers force instead (w+1, f-1), "
+             "*adaptive* halves its steps on every sliding/excessive flip, acts only on a state seen on two "
+             "consecutive ticks and respects the gripper's limits.", "",
+             "Success: lifted without slipping and the final squeeze within the damage limit. Time to "
+             "appropriate: from the first tick until the true state is appropriate for good. Predicted = true: "
+             "share of assessed ticks during lift and hold.", "", summary_markdown(summary),
+             f"![success rates]({plot_success(summary, out / 'success.png')})", "",
+             "### Per trial", "",
+             "| object | start | controller | success | time to appropriate (s) | predicted = true | final width (mm) | final force (N) | physics label |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in batch["trials"]:
+        t = "–" if r["time_to_appropriate_s"] is None else f"{r['time_to_appropriate_s']:.2f}"
+        lines.append(f"| {r['object']} | {r['start']} | {r['controller']} | {'yes' if r['success'] else 'no'} | {t} | "
+                     f"{_pct(r['agreement'])} | {r['final_width_mm']:.1f} | {r['final_force_n']:.1f} | {r['label']} |")
+    lines += ["", "### Control curves (solid: with adjustment, dashed: without)", ""]
+    for png in batch["pngs"]:
+        lines += [f"![{Path(png).stem}]({_copy(png, out / f'control_{Path(png).name}')})", ""]
+    return lines
+
+
+def write_report(out: Path | str, *, config: dict, data: Path, data_cached: bool, held_out: Sequence[str],
+                 variants: Sequence[dict], batch: dict, elapsed_s: float) -> Path:
+    """Write ``<out>/report.md`` (atomically) and its PNGs; returns the markdown path."""
+    import datetime
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    when = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    lines = ["# graspstate demo report", "",
+             f"Generated {when} in {elapsed_s / 60:.1f} min; dataset {'reused from cache' if data_cached else 'simulated'}; "
+             f"held-out objects: {', '.join(held_out)}.", "",
+             "Settings: " + ", ".join(f"`{k}={v}`" for k, v in config.items() if k not in ("progress",)), ""]
+    lines += _dataset_section(Path(data), held_out, out)
+    lines += _model_section(variants, out)
+    lines += _control_section(batch, out)
+    path = out / "report.md"
+    tmp = path.with_name(".report.md.tmp")
+    tmp.write_text("\n".join(lines) + "\n")
+    tmp.replace(path)
+    return path

@@ -1,0 +1,75 @@
+"""The main job at a tiny scale: every stage runs, the report holds every section, data is cached."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+import yaml
+
+from graspstate.cli import main
+from graspstate.control.demo import DemoConfig, choose_objects, run_demo, simulate_cached
+
+TINY = dict(train_objects=2, val_objects=1, held_out=("tofu_box",), trials_per_object=3, image_size=16, workers=1,
+            trial={"lift_mm": 6.0, "hold_s": 0.1}, model_width=4, epochs=1, batch_size=32,
+            controllers=("paper-corrected",), starts=("excessive",), progress=False)
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    config = DemoConfig(out=str(out), **TINY)
+    return config, run_demo(config)
+
+
+def test_demo_writes_one_report_with_every_section(demo, capsys):
+    config, report = demo
+    text = report.read_text()
+    for heading in ("## Dataset", "## Grasp state assessment on held-out objects", "### Confusion matrices",
+                    "## Closed-loop grasp adjustment", "### Control curves"):
+        assert heading in text
+    for modality in ("fusion", "visual", "tactile"):
+        assert re.search(rf"\| compact_c3d \| {modality} \| \d+\.\d \|", text), f"no metrics row for {modality}"
+    assert "| hold | excessive | 1 |" in text and "| paper-corrected | excessive | 1 |" in text
+    for png in re.findall(r"\]\(([^)]+\.png)\)", text):
+        assert (report.parent / png).read_bytes()[:4] == b"\x89PNG", png
+    assert {"dataset.png", "modalities.png", "success.png", "confusion_fusion.png",
+            "control_tofu_box_excessive.png"} <= {p.name for p in report.parent.glob("*.png")}
+
+
+def test_dataset_is_cached_for_the_next_run(demo):
+    config, _ = demo
+    objects, held = choose_objects(config)
+    assert held == ["tofu_box"] and len(objects) == 3
+    root, cached = simulate_cached(config, objects, held)
+    assert cached and (root / "tofu_box").is_dir()
+    other = DemoConfig(**{**config.__dict__, "trials_per_object": 4})
+    assert other.data_key(objects, held) != config.data_key(objects, held)  # another scale, another folder
+
+
+def test_control_cli_on_the_demo_run(demo, tmp_path, capsys):
+    config, _ = demo
+    run = f"{config.out}/runs/compact_c3d_fusion"
+    assert main(["control", "--run", run, "--object", "yogurt_cup", "--start", "sliding",
+                 "--controller", "paper", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "'controller': 'hold'" in out and "'controller': 'paper'" in out
+    assert (tmp_path / "yogurt_cup_sliding.png").is_file() and (tmp_path / "yogurt_cup_sliding.json").is_file()
+    assert main(["control", "--run", run, "--object", "yogurt_cup"]) == 2  # --start is required
+
+
+def test_demo_config_validation_and_yaml(tmp_path):
+    path = tmp_path / "demo.yaml"
+    path.write_text(yaml.safe_dump({"epochs": 2, "image_size": 32}))
+    assert DemoConfig.from_yaml(path, out="x").epochs == 2
+    path.write_text(yaml.safe_dump({"epoch": 2}))
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['epoch'\]"):
+        DemoConfig.from_yaml(path)
+    with pytest.raises(ValueError, match="modalities"):
+        DemoConfig(modalities=("visual", "smell"))
+    with pytest.raises(ValueError, match="must include 'fusion'"):
+        DemoConfig(modalities=("visual",))
+    with pytest.raises(ValueError, match="unknown TrialConfig field"):
+        DemoConfig(trial={"lift": 3})
+    with pytest.raises(ValueError, match="val_objects"):
+        DemoConfig(train_objects=2, val_objects=2)

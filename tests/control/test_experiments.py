@@ -1,0 +1,122 @@
+"""Closed-loop experiments: trial scores, the loop's wiring to sim + assessor + controller, outputs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from graspstate.control.experiments import (
+    ExperimentConfig,
+    LoadedRun,
+    TrialTrace,
+    compare_on_object,
+    load_run,
+    run_closed_loop,
+    summarise,
+    summary_markdown,
+)
+from graspstate.control.policies import create_controller
+from graspstate.data.normalize import ChannelStats
+from graspstate.data.windows import WindowSpec
+from graspstate.models.layers import ModelConfig
+from graspstate.sim.objects import load_catalogue
+from graspstate.sim.trial import TrialConfig
+
+SHORT = TrialConfig(lift_mm=6.0, hold_s=0.1)  # ~1.1 s of simulated time: 34 camera ticks
+
+
+class _Constant(torch.nn.Module):
+    """Always the same state, whatever it sees: isolates the loop's wiring from model quality."""
+
+    def __init__(self, state: int):
+        super().__init__()
+        self.state, self.cfg, self.calls = state, ModelConfig(image_size=16, seq_len=3), 0
+
+    def forward(self, visual, tactile):
+        assert visual.shape == (1, 3, 3, 16, 16) and tactile.shape == (1, 3, 6, 4, 4)
+        self.calls += 1
+        logits = torch.zeros(1, 3)
+        logits[0, self.state] = 5.0
+        return logits
+
+
+def _run(state: int) -> LoadedRun:
+    return LoadedRun(Path("unused"), _Constant(state), ChannelStats.identity(), WindowSpec(length=3), ("tofu_box",))
+
+
+def _trace(true_state, predicted, phase=None, final_def=1.0, lifted=True) -> TrialTrace:
+    n = len(true_state)
+    return TrialTrace("obj", "sliding", "paper", time_s=list(np.arange(n) / 30.0), command_width_mm=[50.0] * n,
+                      command_force_n=[5.0] * n, gap_mm=[50.0] * n, predicted=predicted, true_state=true_state,
+                      phase=phase or [2] * n, latency_ms=[1.0] * n,
+                      outcome={"lifted_without_slip": lifted, "final_deformation_mm": final_def,
+                               "damage_limit_mm": 5.0, "label": 1})
+
+
+def test_trial_scores():
+    tr = _trace([1, 0, 0, 1, 1, 1], [-1, 0, 1, 1, 1, 2], phase=[1, 2, 2, 2, 3, 3])
+    assert tr.time_to_appropriate_s == pytest.approx(3 / 30.0)
+    assert tr.agreement == pytest.approx(3 / 5)  # tick 0 unscored (before lift and unassessed)
+    assert tr.success
+    assert not _trace([1, 1, 2], [1, 1, 1]).time_to_appropriate_s  # ends excessive: never settled
+    assert not _trace([1], [1], final_def=6.0).success  # crushed at the end
+    assert not _trace([1], [1], lifted=False).success  # slipped
+    rows = [tr.scores(), _trace([1], [1], lifted=False).scores()]
+    (summary,) = summarise(rows)
+    assert summary["success_rate"] == 0.5 and summary["settled"] == 2 and summary["trials"] == 2
+    assert "| paper | sliding | 2 | 50 % | 2/2 |" in summary_markdown([summary])
+
+
+@pytest.mark.parametrize("controller, width_sign, force_sign", [
+    ("paper", +1, +1),  # the printed rule raises force on excessive
+    ("paper-corrected", +1, -1),
+    ("hold", 0, 0),
+])
+def test_closed_loop_applies_the_controller_at_every_assessed_tick(controller, width_sign, force_sign):
+    spec = load_catalogue().get("tofu_box")
+    run = _run(state=2)  # always "excessive"
+    config = ExperimentConfig(jpeg_quality=95)
+    trace = run_closed_loop(spec, run.assessor(), create_controller(controller), "excessive", config, SHORT)
+    pred = np.asarray(trace.predicted)
+    assessed = int((pred == 2).sum())
+    assert set(pred.tolist()) <= {-1, 2} and assessed == run.model.calls > 20
+    assert list(pred[:3]) == [-1, -1, -1]  # m*s ticks to fill the first window
+    w0, f0 = config.preset(spec, "excessive")
+    assert trace.command_width_mm[-1] == pytest.approx(w0 + width_sign * assessed)
+    expected_force = min(40.0, max(3.0, f0 + force_sign * assessed))
+    assert trace.command_force_n[-1] == pytest.approx(expected_force)
+    assert len(trace.true_state) == len(trace.time_s) == len(trace.gap_mm) == len(pred)
+    assert {"label", "max_slip_mm", "final_deformation_mm", "damage_limit_mm"} <= set(trace.outcome)
+
+
+def test_compare_on_object_writes_plot_and_traces(tmp_path):
+    spec = load_catalogue().get("yogurt_cup")
+    traces = compare_on_object(_run(state=0), spec, "sliding", ["adaptive"], tmp_path,
+                               ExperimentConfig(jpeg_quality=None), SHORT)
+    assert [t.controller for t in traces] == ["hold", "adaptive"]
+    assert traces[1].command_width_mm[-1] < traces[0].command_width_mm[-1]  # sliding closes the gripper
+    assert traces[1].command_force_n[-1] > traces[0].command_force_n[-1]
+    png = tmp_path / "yogurt_cup_sliding.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    saved = json.loads((tmp_path / "yogurt_cup_sliding.json").read_text())
+    assert [s["scores"]["controller"] for s in saved] == ["hold", "adaptive"]
+    assert not list(tmp_path.glob(".*tmp*"))
+
+
+def test_presets_and_bad_inputs():
+    spec = load_catalogue().get("tofu_box")
+    c = ExperimentConfig()
+    assert c.preset(spec, "sliding") == (spec.width_mm + 2.0, 5.0)
+    assert c.preset(spec, "excessive") == (spec.width_mm - 2 * spec.damage_limit_mm, 32.0)
+    with pytest.raises(ValueError, match="start must be one of"):
+        c.preset(spec, "gentle")
+    with pytest.raises(ValueError, match="jpeg_quality"):
+        ExperimentConfig(jpeg_quality=0)
+    with pytest.raises(ValueError, match="unknown ExperimentConfig field"):
+        ExperimentConfig.from_dict({"sliding_force": 3})
+    with pytest.raises(FileNotFoundError, match="not a training run folder"):
+        load_run(Path("/nonexistent/run"))

@@ -1,0 +1,145 @@
+"""The dataset generator: GSA layout round trip, manifest, resume, presets, CLI."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from graspstate.cli import main
+from graspstate.data.layout import list_cases, read_case
+from graspstate.sim.generate import (
+    CALIBRATION_JSON, MANIFEST_CSV, MANIFEST_JSON, OUTCOME_FIELDS, Calibration, GenerateOptions,
+    plan_object, simulate,
+)
+from graspstate.sim.sensors import tactile_to_image
+from graspstate.sim.trial import EXCESSIVE, SLIDING, STATE_COLUMNS, TrialConfig
+
+OPTIONS = GenerateOptions(trials_per_object=3, image_size=16, progress=False)
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    root = tmp_path_factory.mktemp("simdata")
+    rows = simulate(root, ["cake_box"], OPTIONS)
+    return root, rows
+
+
+def test_output_round_trips_through_read_case(generated, catalogue):
+    root, rows = generated
+    refs = list_cases(root)
+    assert sorted(r.folder for r in refs) == sorted(r["case"] for r in rows) and len(refs) == 3
+    cfg = TrialConfig()
+    for ref in refs:
+        rec = read_case(ref.path)
+        assert rec.visual.shape == (int(cfg.duration_s * cfg.camera_hz) + 1, 16, 16, 3)
+        assert not rec.nominal_times
+        assert np.all(np.diff(rec.visual_times) > 0) and np.all(np.diff(rec.tactile_times) > 0)
+        forces = rec.extras["tactile_forces"]
+        assert forces.shape == (len(rec.tactile), 4, 4, 3) and forces.dtype == np.float32
+        # the tactile JPG is the fixed scaling of the float forces up to JPEG loss; layout's JPEGs use
+        # 4:2:0 chroma subsampling, which keeps 2x2-block means but blurs single taxels
+        blocks = lambda a: a.astype(float).reshape(len(a), 2, 2, 2, 2, 3).mean(axis=(2, 4))  # noqa: E731
+        got, expected = blocks(rec.tactile), blocks(tactile_to_image(forces))
+        assert np.corrcoef(got.ravel(), expected.ravel())[0, 1] > 0.98
+        assert np.abs(got - expected).mean() < 5
+        assert rec.extras["state_per_visual_frame"].shape == (len(rec.visual), len(STATE_COLUMNS))
+        outcome = dict(zip(OUTCOME_FIELDS, rec.extras["trial_outcome"]))
+        assert int(outcome["label"]) == ref.label
+    assert not list(root.glob("*/.tmp-*"))
+
+
+def test_manifest_records_presets_outcomes_and_split(generated, catalogue):
+    root, rows = generated
+    doc = json.loads((root / MANIFEST_JSON).read_text())
+    assert doc["split"]["test"] == list(catalogue.held_out) and len(doc["split"]["train"]) == 13
+    assert [r["case"] for r in doc["trials"]] == [r["case"] for r in rows]
+    assert [r["target_label"] for r in rows] == [0, 1, 2]
+    for r in rows:
+        assert r["case"].startswith(f"{r['width_mm']:g}_{r['force_n']}_".replace(".0_", "_"))
+        assert r["case"].endswith(f"_{r['label']}")
+    lines = (root / MANIFEST_CSV).read_text().strip().splitlines()
+    assert len(lines) == 4 and lines[0].startswith("object,trial,case")
+    assert "cake_box" in json.loads((root / CALIBRATION_JSON).read_text())
+
+
+def test_generator_resumes_and_skips_finished_cases(generated):
+    root, rows = generated
+    obj = root / "cake_box"
+    gone = [obj / r["case"] for r in rows[:2]]
+    kept = obj / rows[2]["case"]
+    before = {p.name: np.load(p / "tactile_forces.npy") for p in gone}
+    kept_mtime = kept.stat().st_mtime_ns
+    for p in gone:
+        shutil.rmtree(p)
+    (obj / ".tmp-9_9_1-killed").mkdir()  # what a killed writer leaves behind: ignored
+    again = simulate(root, ["cake_box"], GenerateOptions(trials_per_object=3, image_size=16, workers=2, progress=False))
+    assert [r["case"] for r in again] == [r["case"] for r in rows]
+    assert kept.stat().st_mtime_ns == kept_mtime
+    for name, forces in before.items():
+        np.testing.assert_array_equal(np.load(obj / name / "tactile_forces.npy"), forces)
+    assert len(list_cases(root)) == 3
+
+
+def test_output_passes_graspstate_validate(generated, capsys):
+    root, _ = generated
+    assert main(["validate", str(root)]) == 0
+    out = capsys.readouterr().out
+    assert "OK: 3 case(s)" in out and "warning" in out
+
+
+def test_cli_simulate_resumes_with_nothing_to_do(generated, capsys):
+    root, _ = generated
+    code = main(["simulate", "--out", str(root), "--objects", "cake_box", "--trials-per-object", "3",
+                 "--image-size", "16", "--no-progress"])
+    assert code == 0
+    assert "cake_box" in capsys.readouterr().out
+
+
+def test_resume_with_other_settings_is_refused(generated, tmp_path):
+    root, _ = generated
+    cfg = tmp_path / "trial.yaml"
+    cfg.write_text("lift_speed_mm_s: 20\n")
+    with pytest.raises(ValueError, match="different trial config"):
+        main(["simulate", "--out", str(root), "--objects", "cake_box", "--trials-per-object", "3",
+              "--image-size", "16", "--no-progress", "--trial-config", str(cfg)])
+    with pytest.raises(ValueError, match="different image_size"):
+        simulate(root, ["cake_box"], GenerateOptions(trials_per_object=3, image_size=24, progress=False))
+
+
+def test_unknown_held_out_object_fails_before_any_work(tmp_path):
+    with pytest.raises(KeyError, match="nope"):
+        simulate(tmp_path, ["cake_box"], GenerateOptions(trials_per_object=1, held_out=("nope",), progress=False))
+    assert not (tmp_path / CALIBRATION_JSON).exists()
+
+
+def _calibration(slip: float, damage: float) -> Calibration:
+    forces = (3.0, 5.0, 8.0, 11.0, 15.0, 20.0, 27.0, 40.0)
+    return Calibration("cake_box", slip, damage, 1.3, forces, tuple(20.0 if f < slip else 0.2 for f in forces),
+                       tuple(1.0 + f / 1.3 for f in forces))
+
+
+def test_presets_aim_at_each_label_and_are_distinct(catalogue):
+    spec = catalogue.get("cake_box")
+    cal = _calibration(6.5, 13.0)
+    plans = plan_object(spec, cal, 30, seed=1)
+    assert [p.target_label for p in plans[:6]] == [0, 1, 2, 0, 1, 2]
+    assert len({(p.width_mm, p.force_n) for p in plans}) == 30
+    assert all(3 <= p.force_n <= 40 and 0 <= p.width_mm <= 110 for p in plans)
+    for p in plans:
+        if p.mechanism == "force" and p.target_label == SLIDING:
+            assert p.force_n < cal.slip_force_n
+        if p.target_label == EXCESSIVE:
+            assert p.force_n > cal.damage_force_n and p.width_mm < spec.width_mm - spec.damage_limit_mm
+        if p.mechanism == "width":
+            assert p.width_mm < spec.width_mm
+    assert plans == plan_object(spec, cal, 30, seed=1)
+    with pytest.raises(ValueError, match="no room|do not"):
+        plan_object(spec, _calibration(20.0, 12.0), 3, seed=1)
+
+
+def test_options_are_validated():
+    with pytest.raises(ValueError, match="workers"):
+        GenerateOptions(workers=0)
+    with pytest.raises(ValueError, match="image_size"):
+        GenerateOptions(image_size=4)

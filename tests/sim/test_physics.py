@@ -1,0 +1,135 @@
+"""Physics checks of the simulated rig (issue 5): contact, deformation, slip, force tracking, determinism."""
+
+import numpy as np
+import pytest
+
+from graspstate.sim.scene import MAX_FORCE_N, MAX_WIDTH_MM, MIN_FORCE_N, MIN_WIDTH_MM
+from graspstate.sim.trial import (
+    APPROPRIATE, EXCESSIVE, SLIDING, STATE_COLUMNS, GraspSession, TrialConfig, run_trial,
+)
+
+NOISE_BOUND_N = 6 * TrialConfig().tactile_noise_n  # six sigma of the taxel noise
+
+
+def test_no_reading_before_contact(cube):
+    with GraspSession(cube, 0.0, 20.0, seed=1, render=False) as session:
+        before, touched_at = [], None
+        while touched_at is None and session.phase < 2:
+            tick = session.step_camera_tick()
+            if session.pad.contact_forces(session.data):
+                touched_at = tick
+            else:
+                before.append(tick)
+        assert touched_at is not None, "the pad never touched the object while closing"
+        assert len(before) >= 3 and before[0].state.phase == 0
+        readings = np.concatenate([t.tactile for t in before if len(t.tactile)])
+        assert np.abs(readings).max() < NOISE_BOUND_N
+        assert not any(t.state.in_contact for t in before)
+        for _ in range(3):
+            tick = session.step_camera_tick()
+        assert tick.tactile[-1][..., 2].sum() > 5.0  # well into the squeeze: a clear normal load
+
+
+def test_more_force_gives_more_deformation(force_sweep):
+    forces = sorted(force_sweep)
+    peak = [force_sweep[f].outcome.peak_deformation_mm for f in forces]
+    final = [force_sweep[f].outcome.final_deformation_mm for f in forces]
+    assert np.all(np.diff(peak) > 0.5), peak
+    assert np.all(np.diff(final) > 0.5), final
+
+
+def test_too_little_force_slips_and_enough_force_lifts(force_sweep, cube):
+    weak = force_sweep[4.0].outcome
+    assert force_sweep[4.0].label == SLIDING
+    assert weak.max_slip_mm > TrialConfig().slip_threshold_mm and not weak.lifted_without_slip
+    assert weak.final_object_lift_mm < 10.0
+    for f in (10.0, 20.0):
+        o = force_sweep[f].outcome
+        assert o.lifted_without_slip and o.final_object_lift_mm > 18.0, (f, o)
+    assert force_sweep[10.0].label == APPROPRIATE
+    assert force_sweep[35.0].label == EXCESSIVE and force_sweep[35.0].outcome.damaged
+    assert force_sweep[35.0].outcome.peak_deformation_mm > cube.damage_limit_mm
+
+
+def test_pad_normal_force_tracks_the_command(force_sweep):
+    """Once the grip is steady (lift and hold), the pad's summed normal force is within 5 % + 0.3 N."""
+    for f, result in force_sweep.items():
+        steady = [s.normal_force_n for s in result.states if s.phase >= 2 and s.in_contact]
+        assert len(steady) > 30
+        assert np.max(np.abs(np.array(steady) - f)) <= 0.05 * f + 0.3, (f, min(steady), max(steady))
+
+
+def test_instantaneous_states_follow_the_physics(force_sweep):
+    weak = [s.state for s in force_sweep[4.0].states if s.phase >= 2]
+    assert SLIDING in weak
+    assert all(s.state == APPROPRIATE for s in force_sweep[10.0].states)
+    assert force_sweep[35.0].states[-1].state == EXCESSIVE
+    assert all(s.state != SLIDING for s in force_sweep[4.0].states if s.phase < 2)
+
+
+def test_same_seed_same_trial_and_recording_shape(cube):
+    a = run_trial(cube, 30.0, 12.0, seed=5, image_size=24)
+    b = run_trial(cube, 30.0, 12.0, seed=5, image_size=24)
+    c = run_trial(cube, 30.0, 12.0, seed=6, image_size=24, render=False)
+    ra, rb = a.recording, b.recording
+    for key in ("visual", "visual_times", "tactile", "tactile_times"):
+        np.testing.assert_array_equal(getattr(ra, key), getattr(rb, key))
+    for key in ra.extras:
+        np.testing.assert_array_equal(ra.extras[key], rb.extras[key])
+    assert a.outcome == b.outcome
+    assert c.outcome.peak_deformation_mm != a.outcome.peak_deformation_mm
+    # shapes, rates and the ground truth that goes into the GSA case
+    cfg = TrialConfig()
+    assert ra.visual.shape[1:] == (24, 24, 3) and ra.visual.dtype == np.uint8
+    assert len(ra.visual) == int(cfg.duration_s * cfg.camera_hz) + 1
+    assert ra.extras["tactile_forces"].shape == (len(ra.tactile), 4, 4, 3)
+    assert ra.extras["state_per_visual_frame"].shape == (len(ra.visual), len(STATE_COLUMNS))
+    assert np.all(np.diff(ra.visual_times) > 0) and np.all(np.diff(ra.tactile_times) > 0)
+    assert abs(np.diff(ra.visual_times).mean() - 1000 / 30) < 0.1
+    assert abs(np.diff(ra.tactile_times).mean() - 1000 / 60) < 0.1
+    # every 5-frame visual window holds exactly 10 tactile frames strictly inside it
+    vt, tt = ra.visual_times, ra.tactile_times
+    counts = [np.sum((tt > vt[i]) & (tt < vt[i + 5])) for i in range(len(vt) - 5)]
+    assert set(counts) == {10}
+    # the camera sees the scene change as the fingers squeeze the object
+    assert ra.visual[0].std() > 5
+    assert np.abs(ra.visual[0].astype(int) - ra.visual[-1].astype(int)).mean() > 2
+
+
+def test_command_is_clamped_and_acts_during_the_lift(cube, force_sweep):
+    with GraspSession(cube, 0.0, 4.0, seed=3, render=False) as session:
+        session.command(500.0, 100.0)
+        assert (session.command_width_mm, session.command_force_n) == (MAX_WIDTH_MM, MAX_FORCE_N)
+        session.command(-5.0, 0.0)
+        assert (session.command_width_mm, session.command_force_n) == (MIN_WIDTH_MM, MIN_FORCE_N)
+        session.command(0.0, 4.0)
+        while session.phase < 2:
+            session.step_camera_tick()
+        session.step_camera_tick()
+        session.command(0.0, 25.0)  # the closed loop tightens the grip early in the lift
+        while not session.done:
+            tick = session.step_camera_tick()
+        assert tick.state.command_force_n == 25.0
+        rescued = session.outcome()
+    assert rescued.max_slip_mm < force_sweep[4.0].outcome.max_slip_mm - 5.0
+    assert rescued.final_object_lift_mm > 10.0
+    with pytest.raises(RuntimeError, match="done"):
+        session.step_camera_tick()
+
+
+def test_trial_config_yaml_and_validation(tmp_path):
+    good = tmp_path / "t.yaml"
+    good.write_text("lift_speed_mm_s: 20\nhold_s: 0.1\n")
+    cfg = TrialConfig.from_yaml(good)
+    assert cfg.lift_speed_mm_s == 20.0 and abs(cfg.duration_s - (0.45 + 1.0 + 0.1)) < 1e-9
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("lift_speed: 20\n")
+    with pytest.raises(ValueError, match=r"bad\.yaml.*lift_speed"):
+        TrialConfig.from_yaml(bad)
+    bad.write_text("lift_speed_mm_s: fast\n")
+    with pytest.raises(ValueError, match=r"bad\.yaml"):
+        TrialConfig.from_yaml(bad)
+    with pytest.raises(ValueError, match="lift_start_s"):
+        TrialConfig(close_start_s=0.5, lift_start_s=0.4)
+    with pytest.raises(ValueError, match="camera_hz"):
+        TrialConfig(camera_hz=0)
