@@ -6,6 +6,9 @@ Prints, all measured now on this machine (so the ratios compare like with like):
 - C3D-VTFN at batch 8: achieved FLOP/s (FLOPs from PyTorch's FLOP counter / median time) and its
   ratio to the matmul rate (target >= 0.80);
 - C3D-VTFN at batch 1: latency against the floor FLOPs / matmul rate (target <= 2x the floor);
+- both again with the FLOPs that touch real input only: the counter also charges kernel taps that
+  fall on zero padding (two thirds of conv4/conv5, which see one frame through a 3-frame kernel),
+  and oneDNN skips those, so the counted rate can exceed the matmul rate;
 - the same two with PyTorch's own convolution dispatch (the baseline this package improves on);
 - the compact model's batch-1 latency (target <= 5 ms), at 1 thread and at the default threads,
   and its speed-up over C3D-VTFN.
@@ -24,7 +27,7 @@ import torch
 
 from graspstate.models import create_model
 from graspstate.models.layers import onednn_conv
-from graspstate.models.profile import count_flops, forward_seconds, matmul_flop_rate
+from graspstate.models.profile import count_flops, forward_seconds, matmul_flop_rate, unpadded_flops
 
 THROUGHPUT_TARGET = 0.80  # share of the matmul rate at batch 8
 LATENCY_TARGET = 2.0  # multiple of the floor at batch 1
@@ -50,7 +53,11 @@ def main(argv: list[str] | None = None) -> int:
     torch.manual_seed(0)
     model = create_model("c3d_vtfn").eval()
     flops = count_flops(model, batch_size=1)
-    print(f"C3D-VTFN (112x112, 5 frames): {flops / 1e9:.3f} GFLOPs per sample (FlopCounterMode)")
+    real_flops = unpadded_flops(model, batch_size=1)
+    print(
+        f"C3D-VTFN (112x112, 5 frames): {flops / 1e9:.3f} GFLOPs per sample (FlopCounterMode), "
+        f"{real_flops / 1e9:.3f} without multiplications by padding"
+    )
     floor = flops / rate
 
     paths = [("graspstate Conv3d (oneDNN)", True)] + ([] if args.skip_baseline else [("PyTorch stock dispatch", False)])
@@ -69,6 +76,10 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"  batch 1: {batch1 * 1e3:.1f} ms = {multiple:.2f} x the floor {floor * 1e3:.1f} ms "
             f"(target <= {LATENCY_TARGET:.1f}) {_verdict(multiple <= LATENCY_TARGET) if enabled else ''}"
+        )
+        print(
+            f"  without padding taps: batch 8 at {8 * real_flops / batch8 / rate:.2f} x matmul rate, "
+            f"batch 1 at {batch1 / (real_flops / rate):.2f} x its floor {real_flops / rate * 1e3:.1f} ms"
         )
         if enabled:
             c3d_batch1 = batch1

@@ -32,17 +32,22 @@ from graspstate.sim.trial import TrialConfig, run_trial  # noqa: E402
 CASES = (("foam_cube", 4.0), ("soda_can", 14.0), ("stress_ball", 30.0))
 
 
-def whole_trial_rate(image_size: int, out: Path) -> float:
-    """Simulated seconds per wall second over CASES, files written included."""
+def whole_trial_rate(image_size: int, out: Path) -> tuple[float, float]:
+    """Simulated seconds per wall second and per CPU second over CASES, files written included.
+
+    The CPU-time figure is what the wall figure would be on an idle core; on a shared machine the
+    wall figure also counts the time other processes held the core.
+    """
     cat = load_catalogue()
-    sim_s, wall = 0.0, 0.0
+    sim_s, wall, cpu = 0.0, 0.0, 0.0
     for i, (name, force) in enumerate(CASES):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         result = run_trial(cat.get(name), 0.0, force, seed=i, image_size=image_size)
         write_case(out, name, result.case_name, result.recording, overwrite=True)
         wall += time.perf_counter() - t0
+        cpu += time.process_time() - c0
         sim_s += TrialConfig().duration_s
-    return sim_s / wall
+    return sim_s / wall, sim_s / cpu
 
 
 def reference_settings():
@@ -94,14 +99,18 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=12, help="trials in the scaling run")
     args = parser.parse_args()
     print(f"mujoco {mujoco.__version__}, MUJOCO_GL={os.environ.get('MUJOCO_GL')}, cores={os.cpu_count()}, "
-          f"image {args.image_size}x{args.image_size}, trial {TrialConfig().duration_s:.2f} s simulated")
+          f"load average {os.getloadavg()[0]:.1f}, image {args.image_size}x{args.image_size}, "
+          f"trial {TrialConfig().duration_s:.2f} s simulated")
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        rate = whole_trial_rate(args.image_size, tmp / "fast")
+        rate, rate_cpu = whole_trial_rate(args.image_size, tmp / "fast")
         with reference_settings():
-            base = whole_trial_rate(args.image_size, tmp / "ref")
-        print(f"whole trial, one core: {rate:.2f} simulated s / wall s (target >= 3.0: {'PASS' if rate >= 3.0 else 'FAIL'})")
-        print(f"baseline (1 ms step, shadows+multisampling on): {base:.2f} simulated s / wall s; speed-up x{rate / base:.2f}")
+            base, base_cpu = whole_trial_rate(args.image_size, tmp / "ref")
+        verdict = "PASS" if rate >= 3.0 else "FAIL"
+        print(f"whole trial, one core: {rate:.2f} simulated s / wall s (target >= 3.0: {verdict}); "
+              f"{rate_cpu:.2f} per CPU s")
+        print(f"baseline (1 ms step, shadows+multisampling on): {base:.2f} simulated s / wall s, "
+              f"{base_cpu:.2f} per CPU s; speed-up x{rate / base:.2f}")
         t1, t2 = scaling(args.image_size, args.trials, tmp)
         print(f"generator, {args.trials} trials: 1 worker {t1:.1f} s, 2 workers {t2:.1f} s; scaling x{t1 / t2:.2f} (ideal 2.0)")
 

@@ -3,9 +3,11 @@
 Writes a synthetic GSA-layout dataset (``--frames`` camera frames per case at ``--source-size``
 pixels, like the real recordings), then runs the training loop's own ``train_step`` for:
 
-- the compact model reading frames from the JPGs (the baseline: the reference's way),
-- the compact model reading from the packed uint8 cache,
-- C3D-VTFN (the paper's 78.5 M parameter network) reading from the cache.
+- the compact model reading frames from the JPGs, batches made on demand (the baseline: the
+  reference's way),
+- the compact model reading from the packed uint8 cache: on demand, with the loop's background
+  prefetch (what ``graspstate train`` does with ``num_workers: 0``), and with one loader worker,
+- C3D-VTFN (the paper's 78.5 M parameter network) reading from the cache with prefetch.
 
 For each it prints samples/s, the ratio against the baseline and the share of wall time spent in
 ``next(loader)`` (target: < 10% with the cache). The machine may be shared: rerun for stable figures.
@@ -30,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests.factories
 from graspstate.data.layout import write_case  # noqa: E402
 from graspstate.training.config import TrainConfig  # noqa: E402
 from graspstate.training.data_setup import build_run_data, default_model_factory  # noqa: E402
-from graspstate.training.loop import make_train_loader, train_step  # noqa: E402
+from graspstate.training.loop import Prefetcher, make_train_loader, train_step  # noqa: E402
 from tests.factories import DEFAULT_OBJECTS, case_name, make_recording  # noqa: E402
 
 
@@ -43,7 +45,7 @@ def write_dataset(root: Path, frames: int, source_size: int, cases_per_label: in
     return root
 
 
-def time_steps(config: TrainConfig, steps: int, warmup: int = 1) -> tuple[float, float, int]:
+def time_steps(config: TrainConfig, steps: int, prefetch: bool, warmup: int = 2) -> tuple[float, float, int]:
     """(samples/s, share of time waiting for data, samples) over ``steps`` training steps."""
     data = build_run_data(config, progress=False)
     torch.manual_seed(0)
@@ -55,7 +57,7 @@ def time_steps(config: TrainConfig, steps: int, warmup: int = 1) -> tuple[float,
     indices = [order[i % len(order)] for i in range((steps + warmup) * config.batch_size)]  # random, wrapping
     device = torch.device("cpu")
     loader = make_train_loader(data.train, config.batch_size, indices, config.num_workers, device, 0)
-    batches = iter(loader)
+    batches = iter(Prefetcher(loader) if prefetch else loader)
     for _ in range(warmup):
         train_step(model, next(batches), optimizer, scaler, loss_fn, device, False)
     waited = samples = 0.0
@@ -87,18 +89,20 @@ def main(argv: list[str] | None = None) -> int:
         base = TrainConfig(model="compact_c3d", data=str(root), image_size=args.image_size,
                            batch_size=args.batch_size, device="cpu")
         cached = base.replace(cache_dir=str(Path(tmp) / "cache"))
-        rows = [("compact_c3d, JPG decode (baseline)", base, args.steps),
-                ("compact_c3d, uint8 cache", cached, args.steps),
-                ("compact_c3d, uint8 cache, 1 loader worker", cached.replace(num_workers=1), args.steps)]
+        rows = [("compact_c3d, JPG decode, no prefetch (baseline)", base, args.steps, False),
+                ("compact_c3d, uint8 cache, no prefetch", cached, args.steps, False),
+                ("compact_c3d, uint8 cache + prefetch (as train)", cached, args.steps, True),
+                ("compact_c3d, uint8 cache, 1 loader worker", cached.replace(num_workers=1), args.steps, False)]
         if args.c3d_steps:
-            rows.append(("c3d_vtfn, uint8 cache", cached.replace(model="c3d_vtfn"), args.c3d_steps))
+            rows.append(("c3d_vtfn, uint8 cache + prefetch (as train)", cached.replace(model="c3d_vtfn"),
+                         args.c3d_steps, True))
         baseline = None
-        print(f"{'setting':40s} {'samples/s':>10s} {'x baseline':>10s} {'data wait':>10s}")
-        for name, config, steps in rows:
-            rate, wait, _ = time_steps(config, steps)
+        print(f"{'setting':48s} {'samples/s':>10s} {'x baseline':>10s} {'data wait':>10s}")
+        for name, config, steps, prefetch in rows:
+            rate, wait, _ = time_steps(config, steps, prefetch)
             baseline = baseline or rate
             target = "  (target < 10%)" if config.cache_dir else ""
-            print(f"{name:40s} {rate:10.1f} {rate / baseline:10.2f} {100 * wait:9.1f}%{target}")
+            print(f"{name:48s} {rate:10.1f} {rate / baseline:10.2f} {100 * wait:9.1f}%{target}")
     return 0
 
 

@@ -97,13 +97,17 @@ def _add_models(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-timing", action="store_true", help="only parameters and FLOPs")
     p.add_argument("--device", default="cpu", help="device for the timings, e.g. cpu or cuda")
     p.add_argument("--threads", type=int, help="intra-op CPU threads for the timings (default: PyTorch's)")
+    p.add_argument("--paper", action="store_true", help="print C3D-VTFN's sizes beside the paper's Tables II, IV, V instead")
 
 
 @command("models", "table of registered models: parameters, FLOPs per sample, CPU latency and throughput")
 @arguments(_add_models)
 def _models(args) -> int:
-    from graspstate.models.profile import print_models
+    from graspstate.models.profile import format_paper_sizes, print_models
 
+    if args.paper:
+        print(format_paper_sizes())
+        return 0
     try:
         return print_models(
             args.names,

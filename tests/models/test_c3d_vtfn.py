@@ -113,13 +113,21 @@ def test_dropout_active_only_in_training():
 
 
 def test_fast_conv_matches_reference_and_trains():
+    from torch.utils.flop_counter import FlopCounterMode
+
     torch.manual_seed(0)
     conv = Conv3d(4, 6, 3, padding=1)
     x = torch.randn(1, 4, 3, 9, 9, requires_grad=True)
     reference = F.conv3d(x, conv.weight.contiguous(), conv.bias, padding=1)
-    out = conv(x)
-    assert torch.allclose(out, reference, atol=1e-5)
-    out.sum().backward()
+    with FlopCounterMode(display=False) as counter, torch.no_grad():
+        fast = conv(x)
+    assert "aten.mkldnn_convolution" in {str(op) for op in counter.get_flop_counts()["Global"]}
+    assert torch.allclose(fast, reference, atol=1e-5)
+    with FlopCounterMode(display=False) as counter:
+        trained = conv(x)  # with autograd: PyTorch's own dispatch and backward
+    assert "aten.mkldnn_convolution" not in {str(op) for op in counter.get_flop_counts()["Global"]}
+    assert torch.allclose(trained, reference, atol=1e-5)
+    trained.sum().backward()
     assert x.grad is not None and conv.weight.grad is not None
 
 

@@ -10,7 +10,7 @@ import torch
 
 from graspstate.models import create_model
 from graspstate.models.checkpoint import CONFIG_FILE, WEIGHTS_FILE, load_model, read_config, save_model
-from tests.models.helpers import SMALL_IMAGE, build, config_id, lively, small_configs
+from tests.models.helpers import build, config_id, lively, small_configs
 
 # late_fusion's tensors are C3D-VTFN's branches plus small heads: saving C3D-VTFN once covers them.
 FUSION_CONFIGS = [c for c in small_configs() if c["modality"] == "fusion" and c["name"] != "late_fusion"]
@@ -89,4 +89,3 @@ def test_overwrite_keeps_a_loadable_pair(saved):
     save_model(model, saved)
     loaded = load_model(saved)
     assert all(torch.equal(a, b) for a, b in zip(loaded.state_dict().values(), model.state_dict().values()))
-    assert SMALL_IMAGE <= 32

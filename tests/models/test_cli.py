@@ -54,3 +54,12 @@ def test_export_errors(tmp_path, capsys):
     assert main(["export", "--checkpoint", str(checkpoint), "--seq-len", "4", "--out", str(tmp_path / "x.onnx")]) == 2
     assert "come from the checkpoint's config.json" in capsys.readouterr().err
     assert not (tmp_path / "x.onnx").exists()
+
+
+def test_paper_sizes(capsys):
+    assert main(["models", "--paper"]) == 0
+    rows = {line.split()[0]: line.split() for line in capsys.readouterr().out.splitlines()[3:]}
+    assert rows["image_size=112"][1:] == ["78,532,483", "78.53", "78.53", "yes"]
+    assert rows["modality=tactile"][2:] == ["0.01", "0.01", "yes"]
+    assert rows["image_size=224"][2:] == ["179.20", "92.69", "no"]
+    assert len(rows) == 6 + 5 + 3

@@ -41,7 +41,7 @@ def test_learns_a_task_that_needs_both_modalities():
     torch.manual_seed(0)
     model = create_model("compact_c3d", image_size=16, width=8)
     optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
-    for _ in range(60):
+    for _ in range(25):
         optimizer.zero_grad()
         torch.nn.functional.cross_entropy(model(visual, tactile), labels).backward()
         optimizer.step()

@@ -24,9 +24,9 @@ def _check_round_trip(model, path) -> None:
     assert [o.name for o in graph.output] == ["logits"]
 
 
-# C3D-VTFN's visual branch (27.7 M conv weights at any image size) is exported once, at the paper's
-# size, below; its tactile-only variant is small.
-SMALL = [c for c in small_configs() if not (c["name"] == "c3d_vtfn" and c["modality"] != "tactile")]
+# C3D-VTFN's fusion variant (27.7 M conv weights at any image size) is exported once, at the
+# paper's size, below; its single-modality variants here.
+SMALL = [c for c in small_configs() if not (c["name"] == "c3d_vtfn" and c["modality"] == "fusion")]
 
 
 @pytest.mark.parametrize("config", SMALL, ids=config_id)

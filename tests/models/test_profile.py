@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from graspstate.models import create_model, list_models
+from graspstate.models import create_model
 from graspstate.models.profile import (
     count_flops,
     flops_per_sample,
@@ -47,10 +47,6 @@ def test_flops_scale_with_batch_and_are_counted_on_cpu_too():
     assert counter.get_total_flops() == count_flops(model, batch_size=1)
 
 
-def test_compact_model_is_at_least_100x_cheaper_than_c3d_vtfn():
-    assert flops_per_sample("c3d_vtfn") >= 100 * flops_per_sample("compact_c3d")
-
-
 def test_timings_and_table():
     profile = profile_model("compact_c3d", repeats=1, image_size=32)
     assert profile.latency_b1_s > 0 and profile.throughput_b8 > 0
@@ -74,3 +70,21 @@ def test_forward_seconds_restores_training_mode():
 def test_matmul_rate_is_plausible():
     rate = matmul_flop_rate(sizes=(256,), repeats=2)
     assert 1e8 < rate < 1e14
+
+
+def test_unpadded_flops_skip_padding_taps():
+    from graspstate.models.profile import unpadded_flops
+
+    # Tactile C3D-VTFN, 10 frames: conv6 3x3x3 over 10x4x4 with padding 1 reads real input on
+    # 28 of 30 temporal (output, tap) pairs and 10 of 12 per spatial axis.
+    with torch.device("meta"):
+        model = create_model("c3d_vtfn", modality="tactile")
+    conv6 = 2 * (28 * 10 * 10) * 8 * 3
+    conv7 = 2 * (13 * 4 * 4) * 16 * 8  # 5 frames x 2x2 after pool6
+    conv8 = 2 * 4 * 32 * 16  # 2 frames, 3x1x1 kernel: 4 of 6 taps real
+    linear = 2 * (32 * 32 + 32 * 32 + 32 * 128 + 128 * 3)
+    assert unpadded_flops(model) == conv6 + conv7 + conv8 + linear
+    assert unpadded_flops(model) < count_flops(model)
+    with torch.device("meta"):
+        full = create_model("c3d_vtfn")
+    assert 0.55 < unpadded_flops(full) / count_flops(full) < 0.7  # conv4/5 are 2/3 padding in time

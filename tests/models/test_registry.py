@@ -98,7 +98,9 @@ def test_single_modality_model_ignores_the_other_input():
         ("c3d_vtfn", {"seq_len": 0}, r"seq_len: expected an integer >= 1, received 0"),
         ("c3d_vtfn", {"image_size": 8}, r"image_size: expected an integer >= 16, received 8"),
         ("c3d_vtfn", {"dropout": 1.0}, r"dropout: expected a probability in \[0, 1\)"),
-        ("compact_c3d", {"width": 0}, r"width: expected a positive integer"),
+        ("compact_c3d", {"width": 0}, r"CompactC3DConfig.width: expected a positive integer, received 0"),
+        ("cnn_lstm", {"hidden_size": True}, r"CNNLSTMConfig.hidden_size: expected a positive integer, received True"),
+        ("cnn_lstm", {"dropout": "0.5"}, r"dropout: expected a probability in \[0, 1\), received .0.5."),
     ],
 )
 def test_bad_configs_fail_clearly(name, options, message):

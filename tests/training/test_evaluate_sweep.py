@@ -44,10 +44,16 @@ def test_evaluate_cli_writes_json_markdown_and_png(finished_run):
     assert "sliding" in (finished_run / "eval_test.md").read_text()
 
 
-def test_evaluate_other_split_and_refuse_mismatched_checkpoint(finished_run, tmp_path):
-    report = evaluate_run(finished_run, split="val", progress=False, latency_repeats=2)
-    assert report["split"] == "val" and report["objects"]
+def test_evaluate_other_split_and_refuse_mismatched_checkpoint(finished_run, tiny_root, tmp_path):
+    moved = tmp_path / "moved"  # the data root given on the command line wins over the run's
     import shutil
+
+    shutil.copytree(tiny_root, moved)
+    report = evaluate_run(finished_run, data=moved, split="val", progress=False, latency_repeats=2)
+    assert report["split"] == "val" and report["objects"] and (finished_run / "eval_val.md").is_file()
+    shutil.rmtree(moved)
+    with pytest.raises(Exception, match="moved"):
+        evaluate_run(finished_run, data=moved, split="val", progress=False)
 
     copy = tmp_path / "copy"
     shutil.copytree(finished_run, copy)

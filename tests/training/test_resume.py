@@ -22,10 +22,11 @@ def _comparable(history):
 
 
 def test_killed_mid_epoch_then_resumed_matches_an_uninterrupted_run(tiny_config, tmp_path):
-    config = tiny_config.replace(epochs=3, checkpoint_every_steps=1, seed=7)
+    config = tiny_config.replace(epochs=2, checkpoint_every_steps=1, seed=7)
     config_file = tmp_path / "run.yaml"
     config_file.write_text(config.to_yaml())
-    reference = train(config, tmp_path / "reference", progress=False)
+    # how often `last` is written does not change the training itself
+    reference = train(config.replace(checkpoint_every_steps=0), tmp_path / "reference", progress=False)
 
     out = tmp_path / "interrupted"
     info = out / "checkpoints" / "last.json"

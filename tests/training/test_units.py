@@ -48,7 +48,7 @@ def test_atomic_write_leaves_old_file_when_writing_fails(tmp_path):
         raise RuntimeError("disk full")
 
     with pytest.raises(RuntimeError):
-        ckpt.atomic_write_bytes_via(target, explode)
+        ckpt.atomic_write(target, explode)
     assert target.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["f.txt"]
 
 
@@ -74,6 +74,10 @@ def test_metrics_logger_rewrites_history_and_feeds_tensorboard_when_present(tmp_
     assert read_jsonl(tmp_path / "metrics.jsonl") == history
     assert (tmp_path / "metrics.csv").read_text().splitlines() == ["epoch,train_loss,val_f1", "1,1.0,0.5", "2,0.5,0.7"]
     assert calls == [("train/loss", 1.0, 1), ("val/f1", 0.5, 1), ("train/loss", 0.5, 2), ("val/f1", 0.7, 2), "closed"]
+    calls.clear()
+    resumed = MetricsLogger(tmp_path, tensorboard_factory=lambda d: FakeWriter(), already_logged=2)
+    resumed.write(history + [{"epoch": 3, "train_loss": 0.4, "val_f1": 0.8}])
+    assert calls == [("train/loss", 0.4, 3), ("val/f1", 0.8, 3)]  # no duplicate points after a resume
     silent = MetricsLogger(tmp_path / "rank1", enabled=False, tensorboard_factory=lambda d: FakeWriter())
     silent.write(history)
     assert not (tmp_path / "rank1").exists()
@@ -122,3 +126,26 @@ def test_stratified_fraction_is_seeded():
     a, b = stratified_fraction(ds, 0.3, 1), stratified_fraction(ds, 0.3, 1)
     assert a.indices == b.indices and np.bincount(dataset_labels(a)).tolist() == [3, 3, 1]
     assert stratified_fraction(ds, 1.0, 0) is ds
+
+
+def test_prefetcher_keeps_order_raises_errors_and_stops_when_abandoned():
+    import threading
+
+    from graspstate.training.loop import Prefetcher
+
+    assert list(Prefetcher(range(50), depth=3)) == list(range(50))
+
+    def broken():
+        yield 1
+        raise OSError("disk gone")
+
+    seen = []
+    with pytest.raises(OSError, match="disk gone"):
+        for item in Prefetcher(broken()):
+            seen.append(item)
+    assert seen == [1]
+    before = threading.active_count()
+    it = iter(Prefetcher(iter(range(10_000)), depth=2))
+    assert next(it) == 0
+    it.close()  # the consumer stops early: the filling thread must end too
+    assert threading.active_count() <= before

@@ -60,43 +60,40 @@ def plot_dataset(rows: Sequence[Any], held: Sequence[str], path: Path) -> str:
     return _save(fig, path)
 
 
-def plot_modalities(variants: Sequence[dict], path: Path) -> str:
-    """Grouped bars of held-out precision / recall / F1 per modality (the paper's Table V)."""
+def grouped_bars(groups: Sequence[str], series: dict[str, Sequence[float]], ylabel: str, title: str,
+                 path: Path) -> str:
+    """Percent bars, one group per x label and one bar per series (values in [0, 1])."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(5.5, 3.2))
-    metrics = ("precision", "recall", "f1")
-    x = np.arange(len(variants))
-    for k, name in enumerate(metrics):
-        values = [100 * v["evaluation"]["metrics"][name] for v in variants]
-        ax.bar(x + (k - 1) * 0.27, values, 0.27, label=name)
-    ax.set_xticks(x, [v["modality"] for v in variants])
+    x = np.arange(len(groups))
+    width = 0.8 / max(len(series), 1)
+    for k, (name, values) in enumerate(series.items()):
+        ax.bar(x + (k - (len(series) - 1) / 2) * width, [100 * v for v in values], width, label=name)
+    ax.set_xticks(x, list(groups), fontsize=8)
     ax.set_ylim(0, 100)
-    ax.set_ylabel("% (macro, held-out objects)")
-    ax.set_title("modality comparison", fontsize=10)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
     ax.legend(fontsize=7)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def plot_modalities(variants: Sequence[dict], path: Path) -> str:
+    """Held-out precision / recall / F1 per modality (the paper's Table V)."""
+    series = {name: [v["evaluation"]["metrics"][name] for v in variants] for name in ("precision", "recall", "f1")}
+    return grouped_bars([v["modality"] for v in variants], series, "% (macro, held-out objects)",
+                        "modality comparison", path)
 
 
 def plot_success(summary: Sequence[dict], path: Path) -> str:
-    """Success rate per controller, one bar group per start."""
-    plt = _pyplot()
+    """Success rate per controller, one bar per start."""
     controllers = sorted({r["controller"] for r in summary}, key=lambda c: (c != "hold", c))
-    starts = sorted({r["start"] for r in summary})
-    fig, ax = plt.subplots(figsize=(5.5, 3.2))
-    x = np.arange(len(controllers))
-    width = 0.8 / max(len(starts), 1)
-    for k, start in enumerate(starts):
+    series = {}
+    for start in sorted({r["start"] for r in summary}):
         rate = {r["controller"]: r["success_rate"] for r in summary if r["start"] == start}
-        ax.bar(x + (k - (len(starts) - 1) / 2) * width, [100 * rate.get(c, np.nan) for c in controllers], width,
-               label=f"{start} start")
-    ax.set_xticks(x, ["without adjustment" if c == "hold" else c for c in controllers], fontsize=8)
-    ax.set_ylim(0, 100)
-    ax.set_ylabel("success rate (%)")
-    ax.set_title("closed loop on held-out objects", fontsize=10)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    return _save(fig, path)
+        series[f"{start} start"] = [rate.get(c, np.nan) for c in controllers]
+    return grouped_bars(["without adjustment" if c == "hold" else c for c in controllers], series,
+                        "success rate (%)", "closed loop on held-out objects", path)
 
 
 def _pct(v: float | None) -> str:

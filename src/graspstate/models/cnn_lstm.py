@@ -22,6 +22,7 @@ from graspstate.models.layers import (
     GraspStateModel,
     ModelConfig,
     check_dropout,
+    check_positive_int,
     xavier_init,
 )
 from graspstate.models.registry import register_model
@@ -38,8 +39,7 @@ class CNNLSTMConfig(ModelConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         check_dropout(self, self.dropout)
-        if not isinstance(self.hidden_size, int) or self.hidden_size < 1:
-            raise ValueError(f"CNNLSTMConfig.hidden_size: expected a positive integer, received {self.hidden_size!r}")
+        check_positive_int(self, "hidden_size")
 
 
 def _conv2d_block(widths: list[int], pool: bool) -> nn.Sequential:

@@ -18,7 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from torch import nn
 
 from graspstate.models.layers import (
     INPUT_CHANNELS,
@@ -27,6 +26,7 @@ from graspstate.models.layers import (
     GraspStateModel,
     ModelConfig,
     check_dropout,
+    check_positive_int,
     mlp,
     xavier_init,
 )
@@ -44,8 +44,7 @@ class CompactC3DConfig(ModelConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         check_dropout(self, self.dropout)
-        if not isinstance(self.width, int) or self.width < 1:
-            raise ValueError(f"CompactC3DConfig.width: expected a positive integer, received {self.width!r}")
+        check_positive_int(self, "width")
 
 
 def _global_mean_max(x: torch.Tensor) -> torch.Tensor:

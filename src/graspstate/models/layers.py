@@ -190,13 +190,14 @@ def onednn_conv(enabled: bool) -> Iterator[None]:
 
 
 class Conv3d(nn.Conv3d):
-    """``nn.Conv3d`` that always takes oneDNN's kernels for float32 on CPU.
+    """``nn.Conv3d`` that always takes oneDNN's kernels for float32 inference on CPU.
 
     PyTorch's dispatcher sends 3x3x3 convolutions of a single small sample to its unfold+GEMM
-    fallback (``slow_conv3d``), which on this project's CPUs runs C3D-VTFN at batch 1 about 3x
-    slower than oneDNN does. Same weights, same maths, autograd included; other devices, dtypes
-    and exporters (ONNX tracing) see a plain ``nn.Conv3d``. The weight is kept channels-last, the
-    layout oneDNN computes in, so it is not copied on every call.
+    fallback (``slow_conv3d``), which on this project's CPUs runs C3D-VTFN at batch 1 about 4x
+    slower than oneDNN does. Only inference takes the direct path (training batches already get
+    oneDNN from the dispatcher, with its tested backward); other devices, dtypes and exporters
+    (ONNX tracing) see a plain ``nn.Conv3d``. Same weights, same maths. The weight is kept
+    channels-last, the layout oneDNN computes in, so it is not copied on every call.
     """
 
     def __init__(self, *args, **kwargs) -> None:
@@ -210,6 +211,7 @@ class Conv3d(nn.Conv3d):
             and x.dtype == torch.float32
             and self.padding_mode == "zeros"
             and not isinstance(self.padding, str)
+            and not (torch.is_grad_enabled() and (x.requires_grad or self.weight.requires_grad))
             and not torch.jit.is_tracing()
             and not torch.jit.is_scripting()
             and not torch.compiler.is_compiling()
@@ -323,5 +325,11 @@ def xavier_init(module: nn.Module) -> None:
 
 
 def check_dropout(cfg: ModelConfig, value: float) -> None:
-    if not 0.0 <= value < 1.0:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value < 1.0:
         raise ValueError(f"{type(cfg).__name__}.dropout: expected a probability in [0, 1), received {value!r}")
+
+
+def check_positive_int(cfg: ModelConfig, field: str) -> None:
+    value = getattr(cfg, field)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{type(cfg).__name__}.{field}: expected a positive integer, received {value!r}")

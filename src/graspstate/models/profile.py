@@ -43,6 +43,51 @@ def count_flops(model: GraspStateModel, batch_size: int = 1) -> int:
     return int(counter.get_total_flops())
 
 
+def _valid_taps(size: int, kernel: int, stride: int, padding: int, dilation: int) -> int:
+    """Number of (output position, kernel tap) pairs along one axis that read real input, not padding."""
+    out = (size + 2 * padding - dilation * (kernel - 1) - 1) // stride + 1
+    return sum(
+        1 for i in range(out) for j in range(kernel) if 0 <= i * stride - padding + j * dilation < size
+    )
+
+
+def unpadded_flops(model: GraspStateModel, batch_size: int = 1) -> int:
+    """Conv and linear FLOPs that touch real input, skipping multiplications by zero padding.
+
+    PyTorch's FLOP counter charges every kernel tap, including those that fall on padding; oneDNN
+    skips them. In C3D-VTFN, conv4 and conv5 see one frame through a 3-frame kernel, so two thirds
+    of their counted FLOPs are multiplications by padding. This is the work a CPU must really do.
+    Models with other matmul-bearing layers (LSTM) are not covered and raise.
+    """
+    with torch.device("meta"):
+        skeleton = create_model(**model.config)
+    skeleton.eval()
+    total = 0
+
+    def conv_hook(module: torch.nn.Module, inputs: tuple[torch.Tensor, ...], output: torch.Tensor) -> None:
+        nonlocal total
+        x = inputs[0]
+        taps = 1
+        for axis, size in enumerate(x.shape[2:]):
+            taps *= _valid_taps(size, module.kernel_size[axis], module.stride[axis], module.padding[axis], module.dilation[axis])
+        total += 2 * x.shape[0] * taps * module.out_channels * module.in_channels // module.groups
+
+    def linear_hook(module: torch.nn.Linear, inputs: tuple[torch.Tensor, ...], output: torch.Tensor) -> None:
+        nonlocal total
+        total += 2 * inputs[0].shape[0] * module.in_features * module.out_features
+
+    for module in skeleton.modules():
+        if isinstance(module, (torch.nn.RNNBase,)):
+            raise ValueError(f"{model.name}: unpadded_flops covers conv and linear layers only, not {type(module).__name__}")
+        if isinstance(module, (torch.nn.Conv2d, torch.nn.Conv3d)):
+            module.register_forward_hook(conv_hook)
+        elif isinstance(module, torch.nn.Linear):
+            module.register_forward_hook(linear_hook)
+    with torch.no_grad():
+        skeleton(*skeleton.example_inputs(batch_size, device="meta"))
+    return total
+
+
 def flops_per_sample(name: str, **config: Any) -> int:
     with torch.device("meta"):
         model = create_model(name, **config)
@@ -198,3 +243,30 @@ def print_models(
     for note in skipped:
         print(f"skipped {note}")
     return 0
+
+
+# The paper's "Size (M)" rows (Tables II, IV, V), for C3D-VTFN at its defaults except the one setting.
+PAPER_SIZES_M: dict[str, dict[Any, float]] = {
+    "seq_len": {3: 78.53, 4: 78.53, 5: 78.53, 6: 78.54, 7: 78.54, 8: 78.54},
+    "image_size": {32: 55.53, 64: 64.37, 112: 78.53, 224: 92.69, 512: 106.84},
+    "modality": {"tactile": 0.01, "visual": 78.52, "fusion": 78.53},
+}
+
+
+def paper_size_rows() -> list[tuple[str, Any, int, float]]:
+    """(option, value, our parameter count, the paper's size in M) for every paper setting."""
+    return [
+        (option, value, count_parameters_of("c3d_vtfn", **{option: value}), paper)
+        for option, settings in PAPER_SIZES_M.items()
+        for value, paper in settings.items()
+    ]
+
+
+def format_paper_sizes() -> str:
+    """C3D-VTFN's parameter counts beside the paper's; docs/models.md explains the differences."""
+    lines = ["C3D-VTFN size vs the paper (Tables II, IV, V); differences explained in docs/models.md", ""]
+    lines.append(f"{'setting':<22}{'ours':>16}{'ours (M)':>10}{'paper (M)':>11}  match")
+    for option, value, ours, paper in paper_size_rows():
+        match = "yes" if round(ours / 1e6, 2) == paper else "no"
+        lines.append(f"{option + '=' + str(value):<22}{ours:>16,}{ours / 1e6:>10.2f}{paper:>11.2f}  {match}")
+    return "\n".join(lines)

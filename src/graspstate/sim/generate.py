@@ -34,12 +34,13 @@ from tqdm import tqdm
 
 from graspstate.data.layout import CaseName, format_width, write_case
 from graspstate.sim.objects import Catalogue, ObjectSpec, load_catalogue
-from graspstate.sim.scene import MAX_FORCE_N, MAX_WIDTH_MM, MIN_FORCE_N
+from graspstate.sim.scene import FINGER_KP, MAX_FORCE_N, MAX_WIDTH_MM, MIN_FORCE_N
 from graspstate.sim.trial import (
     APPROPRIATE, EXCESSIVE, SLIDING, TrialConfig, TrialOutcome, run_trial,
 )
 
 CALIBRATION_FORCES = (3.0, 4.5, 6.0, 7.5, 9.0, 11.0, 14.0, 18.0, 25.0, 40.0)
+FINGER_KP_N_PER_MM = FINGER_KP / 1000.0
 MANIFEST_JSON, MANIFEST_CSV, CALIBRATION_JSON = "manifest.json", "manifest.csv", "calibration.json"
 OUTCOME_EXTRA = "trial_outcome"  # per-case .npy: label, max slip, peak/final deformation, limit, lift, seed
 OUTCOME_FIELDS = ("label", "max_slip_mm", "peak_deformation_mm", "final_deformation_mm",
@@ -140,13 +141,18 @@ def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int) ->
         raise ValueError(
             f"object {spec.name!r}: calibrated slip force {f_slip:.1f} N and damage force {f_dmg:.1f} N do not "
             f"leave room for all three labels inside {lo_f:g}-{hi_f:g} N; tune its catalogue entry")
+    # width-limited appropriate grasps: a squeeze whose elastic force carries the weight with margin
+    # (Coulomb's estimate too: a force-limited grip is helped by the object wedging between the pads)
+    hold_force = 1.5 * max(f_slip, spec.estimated_slip_force_n())
+    lo_d, hi_d = cal.squeeze_at(hold_force) + 0.5, 0.85 * spec.damage_limit_mm
+    width_mechanism = {SLIDING: True, APPROPRIATE: lo_d < hi_d and hold_force < hi_f, EXCESSIVE: False}
     used: set[tuple[str, int]] = set()
     plans = []
     for i in range(n_trials):
         target = (SLIDING, APPROPRIATE, EXCESSIVE)[i % 3]
         rng = np.random.default_rng(trial_seed(seed, spec.name, 10_000 + i))
         for _attempt in range(200):
-            mech = "width" if rng.random() < 0.35 and target != EXCESSIVE else "force"
+            mech = "width" if rng.random() < 0.35 and width_mechanism[target] else "force"
             if target == SLIDING and mech == "force":
                 force = _between(rng, lo_f, max(lo_f + 0.5, 0.85 * f_slip))
             elif target == SLIDING:  # grip too loose: target width just inside the object
@@ -164,8 +170,10 @@ def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int) ->
             elif target == SLIDING:
                 width = w0 - _between(rng, 0.3, 1.5)
             else:
-                lo_d, hi_d = cal.squeeze_at(1.5 * f_slip) + 0.5, 0.85 * spec.damage_limit_mm
-                width = w0 - _between(rng, lo_d, max(lo_d, hi_d))
+                squeeze = _between(rng, lo_d, hi_d)
+                # the finger servos are springs in series with the object: each finger stops short of
+                # its target by force / kp, so aim deeper by 2 k squeeze / kp
+                width = w0 - squeeze * (1.0 + 2.0 * cal.stiffness_n_per_mm / FINGER_KP_N_PER_MM)
             width = float(np.clip(round(width, 2), 0.0, MAX_WIDTH_MM))
             key = (format_width(width), force)
             if key not in used:

@@ -6,6 +6,8 @@ elasticity, stepped with ``integrator="discrete"`` at 1 ms; elliptic friction co
 ``impratio`` keep MuJoCo's soft-contact creep far below the slip threshold. The fingers are
 position servos whose ``forcerange`` is the commanded force limit, which is how the RG2 behaves:
 it drives to the target width and stalls at the force limit when the object is in the way.
+The table is frictionless (``condim=1`` with priority over the object): the object only rests on it
+between the closing fingers, and frictionless contacts cost a third of the solver work.
 """
 
 from __future__ import annotations
@@ -63,8 +65,9 @@ def _fmt(*values: float) -> str:
 
 
 def grasp_height_m(spec: ObjectSpec) -> float:
-    """Height of the pad centres: the object's mid-height, but no higher than 40 mm for tall objects."""
-    return min(spec.size_mm[2] / 2.0, 40.0) / 1000.0 + FLEX_RADIUS_MM / 1000.0
+    """Height of the pad centres: the object's mid-height. (The trilinear flex can only taper
+    linearly, so an off-centre grip tilts the squeezed faces and loads just one taxel row.)"""
+    return spec.size_mm[2] / 2000.0 + FLEX_RADIUS_MM / 1000.0
 
 
 def build_mjcf(spec: ObjectSpec, variation: SceneVariation = SceneVariation(), image_size: int = 112,
@@ -101,7 +104,7 @@ def build_mjcf(spec: ObjectSpec, variation: SceneVariation = SceneVariation(), i
   </asset>
   <worldbody>
     <light pos="{_fmt(lx, ly - 0.3, 0.6)}" dir="{_fmt(-lx, 0.3 - ly, -0.6)}" diffuse="0.6 0.6 0.6"/>
-    <geom name="table" type="plane" size="0.4 0.4 0.01" material="table_mat"/>
+    <geom name="table" type="plane" size="0.4 0.4 0.4" material="table_mat" condim="1" priority="2"/>
     <body name="stage" pos="0 0 {zc:.6g}" gravcomp="1">
       <joint name="lift" type="slide" axis="0 0 1"/>
       <geom name="palm" type="box" size="0.07 0.015 0.012" pos="0 0 {ph + 0.075:.6g}" mass="0.4" rgba="0.25 0.25 0.28 1" contype="0" conaffinity="0"/>

@@ -135,6 +135,9 @@ def gl_backend() -> type:
     global _BACKEND
     if _BACKEND is not None:
         return _BACKEND
+    # Mesa's software rasteriser would start a thread per core; for 112-pixel frames that only
+    # contends with the physics and with the other generator workers: one core per process.
+    os.environ.setdefault("LP_NUM_THREADS", "1")
     requested = os.environ.get("MUJOCO_GL", "").strip().lower()
     candidates = [requested] if requested else ["egl", "osmesa"]
     errors = []
@@ -151,25 +154,64 @@ def gl_backend() -> type:
             "no offscreen OpenGL backend for the wrist camera (tried " + "; ".join(errors) + "). "
             "Set MUJOCO_GL=egl (needs libEGL, e.g. Mesa) or MUJOCO_GL=osmesa (needs libOSMesa)."
         )
-    from mujoco.rendering.classic import gl_context  # the module Renderer reads its context class from
-
-    gl_context.GLContext = _BACKEND
     return _BACKEND
 
 
+_CONTEXTS: dict[tuple[int, int], object] = {}
+
+
+def _shared_context(width: int, height: int):
+    """One OpenGL context per frame size per process, reused by every trial: creating one (and
+    JIT-compiling Mesa's shaders for it) costs ~0.1 s, a tenth of a whole trial."""
+    key = (width, height)
+    if key not in _CONTEXTS:
+        _CONTEXTS[key] = gl_backend()(width, height)
+    ctx = _CONTEXTS[key]
+    ctx.make_current()
+    return ctx
+
+
 class WristCamera:
-    """Offscreen RGB renderer of the gripper's wrist camera (shadows/multisampling off for speed)."""
+    """Offscreen RGB renderer of the gripper's wrist camera (shadows/multisampling off for speed).
+
+    The MuJoCo render context belongs to the model; the OpenGL context is shared per process.
+    """
 
     def __init__(self, model: mujoco.MjModel, size: int, camera: str = "wrist"):
         if not 8 <= int(size) <= 1024:
             raise ValueError(f"image size {size} outside 8-1024 pixels")
-        gl_backend()
-        self.camera = camera
-        self.renderer = mujoco.Renderer(model, int(size), int(size))
+        self.size = int(size)
+        if model.vis.global_.offwidth < self.size or model.vis.global_.offheight < self.size:
+            raise ValueError(f"the model's offscreen buffer is smaller than {self.size}x{self.size}")
+        cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        if cam_id < 0:
+            raise ValueError(f"the scene has no camera named {camera!r}")
+        self.model = model
+        self._ctx = _shared_context(self.size, self.size)
+        self._mjr = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_50)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._mjr)
+        self._scene = mujoco.MjvScene(model, maxgeom=1000)
+        self._option = mujoco.MjvOption()
+        self._camera = mujoco.MjvCamera()
+        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._camera.fixedcamid = cam_id
+        self._rect = mujoco.MjrRect(0, 0, self.size, self.size)
+        self._buffer = np.empty((self.size, self.size, 3), dtype=np.uint8)
 
     def render(self, data: mujoco.MjData) -> np.ndarray:
-        self.renderer.update_scene(data, camera=self.camera)
-        return self.renderer.render().copy()
+        """The current view as uint8 [size, size, 3], top row first."""
+        if self._mjr is None:
+            raise RuntimeError("the camera is closed")
+        self._ctx.make_current()
+        mujoco.mjv_updateScene(self.model, data, self._option, None, self._camera,
+                               mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._mjr)
+        mujoco.mjr_render(self._rect, self._scene, self._mjr)
+        mujoco.mjr_readPixels(self._buffer, None, self._rect, self._mjr)
+        return np.flipud(self._buffer).copy()
 
     def close(self) -> None:
-        self.renderer.close()
+        if self._mjr is not None:
+            self._ctx.make_current()
+            self._mjr.free()
+            self._mjr = None

@@ -30,7 +30,7 @@ class CheckpointMismatchError(ValueError):
     """A checkpoint was written for a different model or run configuration than the current one."""
 
 
-def atomic_write_bytes_via(path: Path, write) -> Path:
+def atomic_write(path: Path, write) -> Path:
     """Call ``write(tmp_path)`` on a temporary name in the same folder, then rename over ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -47,7 +47,7 @@ def atomic_write_bytes_via(path: Path, write) -> Path:
 
 
 def atomic_write_text(path: Path, text: str) -> Path:
-    return atomic_write_bytes_via(path, lambda tmp: tmp.write_text(text))
+    return atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
 def capture_rng() -> dict[str, Any]:
@@ -90,7 +90,7 @@ def _jsonable(d: Mapping[str, Any]) -> dict:
 def save_last(folder: Path, state: dict[str, Any]) -> Path:
     """Write the resume state atomically, then its sidecar (epoch, step, done)."""
     folder = Path(folder)
-    path = atomic_write_bytes_via(folder / LAST_FILE, lambda tmp: torch.save(state, tmp))
+    path = atomic_write(folder / LAST_FILE, lambda tmp: torch.save(state, tmp))
     info = {k: state[k] for k in ("epoch", "step", "done", "global_step") if k in state}
     atomic_write_text(folder / LAST_INFO, json.dumps(info) + "\n")
     return path

@@ -31,11 +31,13 @@ class MetricsLogger:
     """Writes the epoch history; ``enabled=False`` on ranks other than 0 (they never write)."""
 
     def __init__(self, out: Path, enabled: bool = True,
-                 tensorboard_factory: Callable[[Path], Any] | None = default_tensorboard_factory):
+                 tensorboard_factory: Callable[[Path], Any] | None = default_tensorboard_factory,
+                 already_logged: int = 0):
+        """``already_logged``: epochs a resumed run had sent to TensorBoard before it stopped."""
         self.out = Path(out)
         self.enabled = enabled
         self._tb = tensorboard_factory(self.out / "tensorboard") if (enabled and tensorboard_factory) else None
-        self._tb_written = 0
+        self._tb_written = already_logged
 
     def write(self, history: Sequence[dict[str, Any]]) -> None:
         if not self.enabled:

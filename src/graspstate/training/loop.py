@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import json
 import math
+import queue
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -26,7 +28,7 @@ from tqdm.auto import tqdm
 from graspstate.data.layout import LABELS
 from graspstate.models.layers import xavier_init  # the paper's init: Xavier-uniform weights, zero biases
 from graspstate.training import checkpoints as ckpt
-from graspstate.training.config import ConfigError, TrainConfig
+from graspstate.training.config import TrainConfig
 from graspstate.training.distributed import (
     DistContext, init_distributed, local_rank_from_env, resolve_device, shutdown_distributed,
 )
@@ -130,6 +132,55 @@ def seed_everything(seed: int) -> None:
     torch.backends.cudnn.benchmark = False
 
 
+class Prefetcher:
+    """Iterates ``iterable`` in a background thread, ``depth`` items ahead of the consumer.
+
+    With ``num_workers=0`` the next batch is assembled (uint8 -> float, normalised, stacked: numpy
+    and torch release the GIL) while the model trains on the current one, so the step waits for
+    data only when preparing a batch is slower than training on one. Order is unchanged.
+    """
+
+    _DONE = object()
+
+    def __init__(self, iterable, depth: int = 2):
+        self._queue: queue.Queue = queue.Queue(maxsize=depth)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._fill, args=(iterable,), daemon=True)
+        self._thread.start()
+
+    def _put(self, item) -> bool:
+        while not self._stop.is_set():
+            try:
+                self._queue.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _fill(self, iterable) -> None:
+        try:
+            for item in iterable:
+                if not self._put(item):
+                    return
+        except BaseException as err:  # handed to the consumer, raised there
+            self._put(err)
+            return
+        self._put(self._DONE)
+
+    def __iter__(self):
+        try:
+            while True:
+                item = self._queue.get()
+                if item is self._DONE:
+                    return
+                if isinstance(item, BaseException):
+                    raise item
+                yield item
+        finally:
+            self._stop.set()
+            self._thread.join(timeout=5)
+
+
 def make_train_loader(ds: Dataset, batch_size: int, sampler: Sampler, num_workers: int, device: torch.device,
                       seed: int) -> DataLoader:
     """A loader with its own generator, so creating it never advances the global RNG."""
@@ -185,9 +236,8 @@ def score_dataset(model: nn.Module, ds: Dataset, batch_size: int, device: torch.
 
 def _check_resume_config(saved: dict[str, Any], config: TrainConfig, where: Path) -> None:
     current = config.to_dict()
-    diffs = [d for d in ckpt.config_differences(
-        {k: v for k, v in saved.items() if k not in RESUMABLE_CHANGES},
-        {k: v for k, v in current.items() if k not in RESUMABLE_CHANGES})]
+    diffs = ckpt.config_differences({k: v for k, v in saved.items() if k not in RESUMABLE_CHANGES},
+                                    {k: v for k, v in current.items() if k not in RESUMABLE_CHANGES})
     if diffs:
         raise ckpt.CheckpointMismatchError(
             f"{where}: cannot resume with a different training configuration ({'; '.join(diffs)}); "
@@ -224,7 +274,8 @@ class Trainer:
             from torch.nn.parallel import DistributedDataParallel
 
             self.net = DistributedDataParallel(self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
-        self.logger = MetricsLogger(self.out, enabled=self.ctx.is_main, tensorboard_factory=tensorboard_factory)
+        self.logger = MetricsLogger(self.out, enabled=self.ctx.is_main, tensorboard_factory=tensorboard_factory,
+                                    already_logged=len(self.state.history))
 
     # --------------------------------------------------------------------------- setup
 
@@ -270,7 +321,8 @@ class Trainer:
                                    cfg.num_workers, self.device, cfg.seed + epoch)
         total = math.ceil(len(sampler) / cfg.batch_size)
         self.net.train()
-        bar = tqdm(loader, desc=f"epoch {epoch + 1}", total=total, initial=st.step, leave=False,
+        batches = Prefetcher(loader) if cfg.num_workers == 0 else loader
+        bar = tqdm(batches, desc=f"epoch {epoch + 1}", total=total, initial=st.step, leave=False,
                    disable=not self.progress)
         for batch in bar:
             loss, count = train_step(self.net, batch, self.optimizer, self.scaler, self.loss_fn, self.device, self.amp)

@@ -108,7 +108,7 @@ SCALES = {
 
 def setting_config(base: TrainConfig, table: TableSpec, setting: Any, scale: SweepScale) -> TrainConfig:
     """The run config for one column: the base config, the setting, then the scale's limits."""
-    changes: dict[str, Any] = {"data_fraction": scale.data_fraction}
+    changes: dict[str, Any] = {"data_fraction": base.data_fraction * scale.data_fraction}
     if table.field == "modality":
         changes["model_config"] = {**base.model_config, "modality": setting}
     else:

@@ -1,0 +1,163 @@
+"""XELA uSkin adapter: parse the vendor server's websocket JSON and feed tactile frames to the assessor.
+
+The XELA server (default port 5000) first sends a welcome message, then one message per sample
+with a counter and one entry per sensor (DESIGN.md §6)::
+
+    {"message": 812, "time": 1564556608.937,
+     "1": {"time": 1564556608.935, "model": "XR1944", "taxels": 16,
+           "data": "7F12,8034,...", "calibrated": [0.01, -0.02, 0.30, ...]}}
+
+``data`` holds 3 raw ~16-bit counts per taxel in x, y, z order, as hexadecimal (comma-separated
+tokens or a contiguous run of 4-digit groups); taxels are numbered row by row. This module only
+parses and converts: the websocket connection itself belongs to the caller (no network here).
+
+The GSA layout stores a tactile frame as 4x4 RGB pixels (R, G, B = x, y, z). How the real dataset
+mapped counts to pixels is not documented, so :class:`TactileEncoder` makes the mapping explicit:
+counts minus a baseline (the unloaded pad, learnt from the first frames), divided by a per-axis
+scale, offset so that shear is centred on 128 and normal force starts at 0, clipped to 0-255. Its
+parameters must match how the training data were encoded.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+TAXELS = 16
+GRID = (4, 4)
+
+
+class XelaMessageError(ValueError):
+    """A message is not what the XELA server sends; the message says which field and why."""
+
+
+@dataclass(frozen=True)
+class XelaReading:
+    """One sensor's sample: raw counts [16, 3] (x, y, z) and the calibrated values if sent."""
+
+    sensor: str
+    time_s: float
+    model: str
+    counts: np.ndarray  # int64 [taxels, 3]
+    calibrated: np.ndarray | None  # float64 [taxels, 3]
+    counter: int
+
+
+def _hex_values(data: Any, where: str) -> list[int]:
+    if not isinstance(data, str) or not data.strip():
+        raise XelaMessageError(f"{where}.data: expected a hex string, got {data!r}")
+    text = data.strip()
+    tokens = [t for t in text.replace(" ", ",").split(",") if t] if "," in text or " " in text else \
+        [text[i:i + 4] for i in range(0, len(text), 4)]
+    try:
+        return [int(t, 16) for t in tokens]
+    except ValueError as exc:
+        raise XelaMessageError(f"{where}.data: not hexadecimal ({exc})") from None
+
+
+def parse_message(message: str | bytes | dict) -> list[XelaReading]:
+    """All sensor readings of one server message; the welcome message (no sensors) gives ``[]``."""
+    if isinstance(message, (str, bytes)):
+        try:
+            message = json.loads(message)
+        except json.JSONDecodeError as exc:
+            raise XelaMessageError(f"not JSON: {exc}") from None
+    if not isinstance(message, dict):
+        raise XelaMessageError(f"expected a JSON object, got {type(message).__name__}")
+    if message.get("message") == "Welcome" or "message" not in message:
+        if any(isinstance(v, dict) and "data" in v for v in message.values()):
+            raise XelaMessageError("sensor entries without a 'message' counter")
+        return []
+    counter = message["message"]
+    if isinstance(counter, bool) or not isinstance(counter, int):
+        raise XelaMessageError(f"message: expected an integer counter, got {counter!r}")
+    readings = []
+    for key, entry in message.items():
+        if not (isinstance(entry, dict) and "data" in entry):
+            continue
+        where = f"sensor {key!r}"
+        taxels = entry.get("taxels", TAXELS)
+        if taxels != TAXELS:
+            raise XelaMessageError(f"{where}.taxels: {taxels}; this rig's pad has {TAXELS} (4x4) taxels")
+        values = _hex_values(entry["data"], where)
+        if len(values) != 3 * taxels:
+            raise XelaMessageError(f"{where}.data: {len(values)} values, expected {3 * taxels} (x, y, z per taxel)")
+        calibrated = entry.get("calibrated")
+        if calibrated is not None:
+            calibrated = np.asarray(calibrated, dtype=np.float64).reshape(-1)
+            if calibrated.size != 3 * taxels:
+                raise XelaMessageError(f"{where}.calibrated: {calibrated.size} values, expected {3 * taxels}")
+            calibrated = calibrated.reshape(taxels, 3)
+        t = entry.get("time", message.get("time"))
+        if not isinstance(t, (int, float)) or isinstance(t, bool):
+            raise XelaMessageError(f"{where}.time: expected a number (epoch seconds), got {t!r}")
+        readings.append(XelaReading(str(key), float(t), str(entry.get("model", "")),
+                                    np.asarray(values, dtype=np.int64).reshape(taxels, 3), calibrated, counter))
+    return readings
+
+
+@dataclass
+class TactileEncoder:
+    """Raw counts -> GSA tactile pixels (uint8 [4, 4, 3]); see the module docstring.
+
+    ``counts_per_pixel``: counts per pixel step for x, y, z. The first ``baseline_frames`` readings
+    (pad unloaded) set the baseline; until then :meth:`encode` returns None.
+    """
+
+    counts_per_pixel: tuple[float, float, float] = (8.0, 8.0, 16.0)
+    baseline_frames: int = 10
+
+    def __post_init__(self) -> None:
+        if len(self.counts_per_pixel) != 3 or min(self.counts_per_pixel) <= 0:
+            raise ValueError(f"counts_per_pixel must be three numbers > 0, got {self.counts_per_pixel!r}")
+        if self.baseline_frames < 1:
+            raise ValueError(f"baseline_frames must be >= 1, got {self.baseline_frames}")
+        self._sum = np.zeros((TAXELS, 3))
+        self._seen = 0
+
+    @property
+    def ready(self) -> bool:
+        return self._seen >= self.baseline_frames
+
+    def encode(self, counts: np.ndarray) -> np.ndarray | None:
+        counts = np.asarray(counts, dtype=np.float64).reshape(TAXELS, 3)
+        if not self.ready:
+            self._sum += counts
+            self._seen += 1
+            return None
+        delta = (counts - self._sum / self._seen) / np.asarray(self.counts_per_pixel)
+        pixels = delta + np.array([128.0, 128.0, 0.0])
+        return np.clip(np.rint(pixels), 0, 255).astype(np.uint8).reshape(*GRID, 3)
+
+
+class XelaFeed:
+    """Routes one sensor's readings from raw server messages into an assessor's tactile stream.
+
+    Time stamps are converted from the server's epoch seconds to the assessor's unit
+    (``units_per_second``, 1000 for epoch milliseconds as in the GSA data).
+    """
+
+    def __init__(self, assessor, encoder: TactileEncoder | None = None, sensor: str = "1",
+                 units_per_second: float = 1000.0):
+        self.assessor, self.encoder, self.sensor = assessor, encoder or TactileEncoder(), sensor
+        self.units_per_second = units_per_second
+        self.last_counter: int | None = None
+        self.missed = 0  # counter gaps: messages the server sent that never arrived
+
+    def on_message(self, message: str | bytes | dict) -> int:
+        """Handle one message; returns the number of frames pushed (0 or 1)."""
+        for reading in parse_message(message):
+            if reading.sensor != self.sensor:
+                continue
+            if self.last_counter is not None and reading.counter > self.last_counter + 1:
+                self.missed += reading.counter - self.last_counter - 1
+            self.last_counter = reading.counter
+            frame = self.encoder.encode(reading.counts)
+            if frame is None:
+                return 0
+            self.assessor.push_tactile(frame, reading.time_s * self.units_per_second)
+            return 1
+        return 0
