@@ -73,13 +73,16 @@ def time_steps(config: TrainConfig, steps: int, prefetch: bool, warmup: int = 2)
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--image-size", type=int, default=112)
-    p.add_argument("--source-size", type=int, default=320, help="camera frame size on disk (square)")
-    p.add_argument("--frames", type=int, default=40, help="camera frames per case")
-    p.add_argument("--cases-per-label", type=int, default=1)
-    p.add_argument("--batch-size", type=int, default=8)
-    p.add_argument("--steps", type=int, default=30, help="timed steps of the compact model")
-    p.add_argument("--c3d-steps", type=int, default=3, help="timed steps of C3D-VTFN (0: skip)")
+    for flag, default, help_text in (
+        ("--image-size", 112, "model input side (the paper's 112)"),
+        ("--batch-size", 8, "the paper's 8"),
+        ("--steps", 30, "timed steps of the compact model"),
+        ("--c3d-steps", 3, "timed steps of C3D-VTFN (0: skip)"),
+        ("--frames", 40, "camera frames per case (the real data has ~40)"),
+        ("--source-size", 320, "camera frame side on disk"),
+        ("--cases-per-label", 1, "cases per label and object (6 objects)"),
+    ):
+        p.add_argument(flag, type=int, default=default, help=help_text)
     args = p.parse_args(argv)
 
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, image {args.image_size}x{args.image_size}, "

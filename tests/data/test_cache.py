@@ -87,3 +87,21 @@ def test_cached_dataset_pickles_for_workers(ds_root, tmp_path):
         assert torch.equal(clone[k][0], ds[k][0]) and clone[k][2] == ds[k][2]
     again = GSAWindowDataset(ds_root, spec=WindowSpec(3, 1), image_size=8, cache_dir=tmp_path / "c")
     assert again.report.built_cache_entries == 0
+
+
+def _open_and_read(args):
+    ref, cache, size = args
+    case, built = open_cached(ref, cache, size)
+    visual, _ = case.all_frames()
+    return built, int(np.asarray(visual).sum())
+
+
+def test_concurrent_builders_build_once_and_agree(ds_root, tmp_path):
+    """Two processes asking for the same missing entry: one builds, both read the same arrays."""
+    import multiprocessing as mp
+
+    ref = list_cases(ds_root)[0]
+    with mp.get_context("spawn").Pool(2) as pool:
+        results = pool.map(_open_and_read, [(ref, tmp_path / "c", 12)] * 4)
+    assert sum(built for built, _ in results) == 1
+    assert len({total for _, total in results}) == 1

@@ -11,6 +11,7 @@ so a killed build never leaves an entry that looks complete.
 from __future__ import annotations
 
 import hashlib
+import fcntl
 import json
 import os
 import shutil
@@ -98,6 +99,10 @@ def build_entry(entry: Path, ref: CaseRef, image_size: int, tactile_csv, fingerp
         raise
 
 
+def _fresh(meta: dict | None, fingerprint: str) -> bool:
+    return bool(meta) and meta.get("version") == CACHE_VERSION and meta.get("fingerprint") == fingerprint
+
+
 class CachedCase:
     """A case served from its cache entry: arrays memory-mapped on first use, sliced per window."""
 
@@ -139,7 +144,13 @@ def open_cached(
     fingerprint = source_fingerprint(ref, tactile_csv)
     meta = _read_meta(entry)
     built = False
-    if not meta or meta.get("version") != CACHE_VERSION or meta.get("fingerprint") != fingerprint:
-        build_entry(entry, ref, image_size, tactile_csv, fingerprint)
-        meta, built = _read_meta(entry), True
+    if not _fresh(meta, fingerprint):
+        # one builder per entry across processes (DDP ranks, loader workers): lock, then re-check
+        entry.parent.mkdir(parents=True, exist_ok=True)
+        with open(entry.parent / f".{entry.name}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            meta = _read_meta(entry)
+            if not _fresh(meta, fingerprint):
+                build_entry(entry, ref, image_size, tactile_csv, fingerprint)
+                meta, built = _read_meta(entry), True
     return CachedCase(ref, entry, bool(meta["nominal_times"])), built

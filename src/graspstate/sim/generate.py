@@ -249,7 +249,10 @@ def _pool_map(fn, jobs: list, workers: int, desc: str, progress: bool):
                 yield fn(job)
                 bar.update()
             return
-        ctx = mp.get_context("spawn")  # fresh processes: no inherited OpenGL or MuJoCo state
+        # forkserver: workers fork from a clean server process that has imported the simulator once,
+        # so they start fast and inherit no OpenGL context from this process
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(["graspstate.sim.generate"])
         with ctx.Pool(min(workers, len(jobs))) as pool:
             for result in pool.imap_unordered(fn, jobs):
                 yield result
