@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import pytest
 import yaml
@@ -31,13 +32,27 @@ def test_demo_writes_one_report_with_every_section(demo, capsys):
     for modality in ("fusion", "visual", "tactile"):
         assert re.search(rf"\| compact_c3d \| {modality} \| \d+\.\d \|", text), f"no metrics row for {modality}"
     assert "| hold | excessive | 1 |" in text and "| paper-corrected | excessive | 1 |" in text
+    assert re.search(r"Model in the loop: \*\*compact_c3d \((fusion|visual|tactile)\)\*\* \(best validation F1", text)
     for png in re.findall(r"\]\(([^)]+\.png)\)", text):
         assert (report.parent / png).read_bytes()[:4] == b"\x89PNG", png
     assert {"dataset.png", "modalities.png", "success.png", "confusion_fusion.png",
             "control_tofu_box_excessive.png"} <= {p.name for p in report.parent.glob("*.png")}
 
 
-def test_dataset_is_cached_for_the_next_run(demo):
+def test_a_second_run_reuses_the_dataset_and_the_trained_runs(demo, capsys):
+    config, report = demo
+    first = sorted(p.name for p in Path(config.out, "runs").iterdir())
+    weights = {p: p.stat().st_mtime_ns for p in Path(config.out, "runs").glob("*/best/*")}
+    assert weights
+    assert run_demo(config) == report
+    out = capsys.readouterr().out
+    assert "reused from cache" in out and "report:" in out
+    assert sorted(p.name for p in Path(config.out, "runs").iterdir()) == first
+    assert {p: p.stat().st_mtime_ns for p in weights} == weights  # finished runs resumed, not retrained
+    assert "dataset reused from cache" in report.read_text()
+
+
+def test_dataset_cache_key(demo):
     config, _ = demo
     objects, held = choose_objects(config)
     assert held == ["tofu_box"] and len(objects) == 3
@@ -49,7 +64,7 @@ def test_dataset_is_cached_for_the_next_run(demo):
 
 def test_control_cli_on_the_demo_run(demo, tmp_path, capsys):
     config, _ = demo
-    run = f"{config.out}/runs/compact_c3d_fusion"
+    (run,) = [str(p) for p in Path(config.out, "runs").glob("compact_c3d_fusion-*")]
     assert main(["control", "--run", run, "--object", "yogurt_cup", "--start", "sliding",
                  "--controller", "paper", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
@@ -67,8 +82,8 @@ def test_demo_config_validation_and_yaml(tmp_path):
         DemoConfig.from_yaml(path)
     with pytest.raises(ValueError, match="modalities"):
         DemoConfig(modalities=("visual", "smell"))
-    with pytest.raises(ValueError, match="must include 'fusion'"):
-        DemoConfig(modalities=("visual",))
+    with pytest.raises(ValueError, match="closed_loop_model"):
+        DemoConfig(modalities=("visual",), closed_loop_model="fusion")
     with pytest.raises(ValueError, match="unknown TrialConfig field"):
         DemoConfig(trial={"lift": 3})
     with pytest.raises(ValueError, match="val_objects"):

@@ -48,27 +48,31 @@ def _run(state: int) -> LoadedRun:
     return LoadedRun(Path("unused"), _Constant(state), ChannelStats.identity(), WindowSpec(length=3), ("tofu_box",))
 
 
-def _trace(true_state, predicted, phase=None, final_def=1.0, lifted=True) -> TrialTrace:
+def _trace(true_state, predicted, phase=None, final_def=1.0, lift=19.0, label=1) -> TrialTrace:
     n = len(true_state)
     return TrialTrace("obj", "sliding", "paper", time_s=list(np.arange(n) / 30.0), command_width_mm=[50.0] * n,
                       command_force_n=[5.0] * n, gap_mm=[50.0] * n, predicted=predicted, true_state=true_state,
-                      phase=phase or [2] * n, latency_ms=[1.0] * n,
-                      outcome={"lifted_without_slip": lifted, "final_deformation_mm": final_def,
-                               "damage_limit_mm": 5.0, "label": 1})
+                      phase=phase or [2] * n, latency_ms=[1.0] * n, lift_mm=20.0,
+                      outcome={"final_object_lift_mm": lift, "final_deformation_mm": final_def,
+                               "damage_limit_mm": 5.0, "label": label})
 
 
 def test_trial_scores():
     tr = _trace([1, 0, 0, 1, 1, 1], [-1, 0, 1, 1, 1, 2], phase=[1, 2, 2, 2, 3, 3])
     assert tr.time_to_appropriate_s == pytest.approx(3 / 30.0)
     assert tr.agreement == pytest.approx(3 / 5)  # tick 0 unscored (before lift and unassessed)
-    assert tr.success
+    assert tr.success and tr.clean
     assert not _trace([1, 1, 2], [1, 1, 1]).time_to_appropriate_s  # ends excessive: never settled
     assert not _trace([1], [1], final_def=6.0).success  # crushed at the end
-    assert not _trace([1], [1], lifted=False).success  # slipped
-    rows = [tr.scores(), _trace([1], [1], lifted=False).scores()]
+    assert not _trace([1], [1], lift=4.0).success  # dropped: not carried at the end
+    assert not _trace([1, 0], [1, 0]).success  # still slipping at the last tick
+    caught = _trace([0, 1], [0, 1], label=0)  # slipped first, carried at the end
+    assert caught.success and not caught.clean
+    rows = [tr.scores(), _trace([1], [1], lift=4.0).scores()]
     (summary,) = summarise(rows)
-    assert summary["success_rate"] == 0.5 and summary["settled"] == 2 and summary["trials"] == 2
-    assert "| paper | sliding | 2 | 50 % | 2/2 |" in summary_markdown([summary])
+    assert summary["success_rate"] == 0.5 and summary["clean_rate"] == 1.0
+    assert summary["settled"] == 2 and summary["trials"] == 2
+    assert "| paper | sliding | 2 | 50 % | 100 % | 2/2 |" in summary_markdown([summary])
 
 
 @pytest.mark.parametrize("controller, width_sign, force_sign", [
@@ -79,6 +83,7 @@ def test_trial_scores():
 def test_closed_loop_applies_the_controller_at_every_assessed_tick(controller, width_sign, force_sign):
     spec = load_catalogue().get("tofu_box")
     run = _run(state=2)  # always "excessive"
+    threads_before = torch.get_num_threads()
     config = ExperimentConfig(jpeg_quality=95)
     trace = run_closed_loop(spec, run.assessor(), create_controller(controller), "excessive", config, SHORT)
     pred = np.asarray(trace.predicted)
@@ -91,6 +96,7 @@ def test_closed_loop_applies_the_controller_at_every_assessed_tick(controller, w
     assert trace.command_force_n[-1] == pytest.approx(expected_force)
     assert len(trace.true_state) == len(trace.time_s) == len(trace.gap_mm) == len(pred)
     assert {"label", "max_slip_mm", "final_deformation_mm", "damage_limit_mm"} <= set(trace.outcome)
+    assert trace.lift_mm == SHORT.lift_mm and torch.get_num_threads() == threads_before  # restored
 
 
 def test_compare_on_object_writes_plot_and_traces(tmp_path):

@@ -49,3 +49,16 @@ def test_learns_a_task_that_needs_both_modalities():
     with torch.no_grad():
         accuracy = (model(visual, tactile).argmax(1) == labels).float().mean().item()
     assert accuracy >= 0.9
+
+
+def test_modality_dropout_zeroes_exactly_one_branch_in_training_only():
+    model = create_model("compact_c3d", image_size=16, modality_dropout=1.0)
+    visual, tactile = torch.ones(64, 6), torch.ones(64, 4)
+    v, t = model.train()._drop_one_modality(visual, tactile)
+    lost_visual, lost_tactile = v.sum(1) == 0, t.sum(1) == 0
+    assert torch.all(lost_visual ^ lost_tactile)  # every sample lost exactly one modality
+    assert 10 < int(lost_visual.sum()) < 54  # both kinds happen
+    v, t = model.eval()._drop_one_modality(visual, tactile)
+    assert torch.equal(v, visual) and torch.equal(t, tactile)
+    none = create_model("compact_c3d", image_size=16, modality_dropout=0.0).train()
+    assert torch.equal(none._drop_one_modality(visual, tactile)[0], visual)

@@ -99,6 +99,7 @@ def test_single_modality_model_ignores_the_other_input():
         ("c3d_vtfn", {"image_size": 8}, r"image_size: expected an integer >= 16, received 8"),
         ("c3d_vtfn", {"dropout": 1.0}, r"dropout: expected a probability in \[0, 1\)"),
         ("compact_c3d", {"width": 0}, r"CompactC3DConfig.width: expected a positive integer, received 0"),
+        ("compact_c3d", {"modality_dropout": 1.5}, r"modality_dropout: expected a probability in \[0, 1\], received 1.5"),
         ("cnn_lstm", {"hidden_size": True}, r"CNNLSTMConfig.hidden_size: expected a positive integer, received True"),
         ("cnn_lstm", {"dropout": "0.5"}, r"dropout: expected a probability in \[0, 1\), received .0.5."),
     ],
@@ -112,7 +113,10 @@ def test_yaml_configs(tmp_path):
     path = tmp_path / "model.yaml"
     path.write_text("name: compact_c3d\nimage_size: 32\nseq_len: 4\nwidth: 8\n")
     model = create_model_from_yaml(path)
-    assert model.config == {"name": "compact_c3d", "modality": "fusion", "seq_len": 4, "image_size": 32, "num_classes": 3, "width": 8, "dropout": 0.2}
+    assert model.config == {
+        "name": "compact_c3d", "modality": "fusion", "seq_len": 4, "image_size": 32, "num_classes": 3,
+        "width": 8, "dropout": 0.2, "modality_dropout": 0.3,
+    }
     (tmp_path / "family.yaml").write_text("seq_len: 6\ndropout: 0.3\n")
     assert C3DVTFNConfig.from_yaml(tmp_path / "family.yaml") == C3DVTFNConfig(seq_len=6, dropout=0.3)
     (tmp_path / "bad.yaml").write_text("seq_len: 6\n")

@@ -7,8 +7,9 @@ Stages (each prints its progress and time):
 2. train the compact model with visual-tactile fusion and its visual-only and tactile-only
    variants, splitting by object (held-out test objects, validation drawn from the training ones);
 3. evaluate each on the held-out objects (metrics, confusion matrices, size, latency);
-4. run the closed-loop experiments with the fusion model on the held-out objects, both starts,
-   every controller and without adjustment;
+4. run the closed-loop experiments on the held-out objects, both starts, every controller and
+   without adjustment, with the variant of best validation F1 (or the one the config names; the
+   test split never chooses);
 5. write one markdown report with PNGs and print where it is.
 
 The scale is :class:`DemoConfig` (defaults sized for <= 15 minutes on a 2-core CPU; tests run it
@@ -55,8 +56,9 @@ class DemoConfig:
     patience: int = 3
     batch_size: int = 32
     lr: float = 1e-3
-    data_fraction: float = 1.0
+    data_fraction: float = 0.5  # windows overlap (step 1): half of them per epoch loses little
     # closed loop
+    closed_loop_model: str = "best-val"  # a modality, or the variant with the best validation F1
     controllers: tuple[str, ...] = DEFAULT_CONTROLLERS
     starts: tuple[str, ...] = STARTS
     control: dict[str, Any] = field(default_factory=dict)  # ExperimentConfig overrides
@@ -78,8 +80,9 @@ class DemoConfig:
             bad = [v for v in values if v not in allowed]
             if bad or not values:
                 raise ValueError(f"DemoConfig.{name}: {bad or 'empty'}; expected a non-empty subset of {list(allowed)}")
-        if "fusion" not in self.modalities:
-            raise ValueError("DemoConfig.modalities must include 'fusion' (the closed loop runs the fusion model)")
+        if self.closed_loop_model != "best-val" and self.closed_loop_model not in self.modalities:
+            raise ValueError(f"DemoConfig.closed_loop_model must be 'best-val' or one of the trained modalities "
+                             f"{list(self.modalities)}, got {self.closed_loop_model!r}")
         if self.held_out is not None:
             object.__setattr__(self, "held_out", tuple(self.held_out))
         if not (isinstance(self.lr, (int, float)) and self.lr > 0):
@@ -180,7 +183,6 @@ def train_variant(config: DemoConfig, data: Path, held: list[str], modality: str
     from graspstate.training.config import TrainConfig
     from graspstate.training.evaluate import evaluate_run
 
-    run = Path(config.out) / "runs" / f"{config.model}_{modality}"
     tc = TrainConfig.from_dict({
         "model": config.model, "model_config": {"width": config.model_width, "modality": modality},
         "data": str(data), "image_size": config.image_size, "test_objects": list(held),
@@ -189,12 +191,25 @@ def train_variant(config: DemoConfig, data: Path, held: list[str], modality: str
         "device": "cpu", "amp": False, "data_fraction": config.data_fraction,
         "cache_dir": str(data.parent / f"{data.name}-cache"),
     }, source="demo")
+    # one folder per training setting: a finished run is reused (resume returns at once), an
+    # interrupted one continues, and a changed setting never collides with an old checkpoint
+    digest = hashlib.sha1(json.dumps(tc.to_dict(), sort_keys=True).encode()).hexdigest()[:10]
+    run = Path(config.out) / "runs" / f"{config.model}_{modality}-{digest}"
     started = time.perf_counter()
-    result = train(tc, run, progress=config.progress)
+    result = train(tc, run, resume=True, progress=config.progress)
     seconds = time.perf_counter() - started
     evaluation = evaluate_run(run, split="test", progress=config.progress)
     return {"modality": modality, "run": str(run), "best_epoch": result.best_epoch, "best_val": result.best_val,
             "epochs_run": len(result.history), "train_seconds": seconds, "evaluation": evaluation}
+
+
+def closed_loop_variant(config: DemoConfig, variants: list[dict]) -> tuple[dict, str]:
+    """The variant that drives the closed loop, and why: named, or the best validation F1 (never test)."""
+    if config.closed_loop_model != "best-val":
+        return next(v for v in variants if v["modality"] == config.closed_loop_model), "chosen in the config"
+    best = max(variants, key=lambda v: v["best_val"].get("f1", -1.0))
+    scores = ", ".join(f"{v['modality']} {100 * v['best_val'].get('f1', float('nan')):.1f} %" for v in variants)
+    return best, f"best validation F1 of the variants: {scores}"
 
 
 def run_demo(config: DemoConfig = DemoConfig()) -> Path:
@@ -217,11 +232,12 @@ def run_demo(config: DemoConfig = DemoConfig()) -> Path:
         variants.append(train_variant(config, data, held, modality))
         m = variants[-1]["evaluation"]["metrics"]
         print(f"      {modality}: held-out F1 {100 * m['f1']:.1f} %, accuracy {100 * m['accuracy']:.1f} %", flush=True)
-    fusion = next(v for v in variants if v["modality"] == "fusion")
-    stages(f"closed loop on {', '.join(held)}: starts {', '.join(config.starts)}; "
+    chosen, reason = closed_loop_variant(config, variants)
+    stages(f"closed loop with the {chosen['modality']} model on {', '.join(held)}: starts {', '.join(config.starts)}; "
            f"controllers hold, {', '.join(config.controllers)}")
-    batch = run_batch(fusion["run"], held, config.starts, config.controllers, out / "control",
-                      config.experiment_config(), config.trial_config(), config.progress, load_run(fusion["run"]))
+    batch = run_batch(chosen["run"], held, config.starts, config.controllers, out / "control",
+                      config.experiment_config(), config.trial_config(), config.progress, load_run(chosen["run"]))
+    batch.update(model=f"{config.model} ({chosen['modality']})", model_reason=reason)
     stages("write the report")
     report = write_report(out / "report", config=asdict(config), data=data, data_cached=cached, held_out=held,
                           variants=variants, batch=batch, elapsed_s=stages.elapsed)

@@ -9,8 +9,11 @@ command. The same preset is also run without adjustment (``hold``), as the paper
 Live frames go through the dataset's JPEG encoding (quality 95, the layout's) before the assessor,
 so the model sees what it was trained on. Scores per trial:
 
-- **success**: lifted without slipping (the simulator's slip threshold) and the squeeze at the end
-  of the trial within the object's damage limit;
+- **success** (judged at the end of the trial): the object is carried (lifted by at least half the
+  lift), not slipping at the last tick, and squeezed no more than its damage limit;
+- **clean**: the stricter physics label of the whole trial is ``appropriate`` (never slipped past the
+  simulator's slip threshold, never squeezed past the damage limit, not even before the controller
+  caught it);
 - **time to appropriate**: seconds from the first camera tick until the true state becomes
   ``appropriate`` and stays so to the end (None if it does not settle);
 - **agreement**: share of assessed ticks during lift and hold whose predicted state equals the
@@ -20,6 +23,7 @@ so the model sees what it was trained on. Scores per trial:
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import math
@@ -53,6 +57,7 @@ class ExperimentConfig:
     camera_size: int | None = None  # render size; None = the model's image size
     jpeg_quality: int | None = 95  # None: feed raw frames (no JPEG round trip)
     force_quantum_n: float | None = None  # 2.0 = the older RG2's force steps
+    threads: int | None = 1  # torch threads while the loop runs (one window per tick); None: leave as is
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -64,6 +69,8 @@ class ExperimentConfig:
         if self.jpeg_quality is not None and not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"ExperimentConfig.jpeg_quality must be 1-100 or None, got {self.jpeg_quality}")
         GripperLimits(force_quantum_n=self.force_quantum_n)  # validates the quantum
+        if self.threads is not None and self.threads < 1:
+            raise ValueError(f"ExperimentConfig.threads must be >= 1 or None, got {self.threads}")
 
     @classmethod
     def from_dict(cls, values: dict) -> "ExperimentConfig":
@@ -98,6 +105,7 @@ class TrialTrace:
     phase: list[int] = field(default_factory=list)
     latency_ms: list[float] = field(default_factory=list)
     outcome: dict = field(default_factory=dict)
+    lift_mm: float = 20.0
 
     @property
     def adjusted(self) -> bool:
@@ -106,7 +114,13 @@ class TrialTrace:
     @property
     def success(self) -> bool:
         o = self.outcome
-        return bool(o["lifted_without_slip"] and o["final_deformation_mm"] <= o["damage_limit_mm"])
+        carried = o["final_object_lift_mm"] >= 0.5 * self.lift_mm
+        return bool(carried and self.true_state and self.true_state[-1] != 0
+                    and o["final_deformation_mm"] <= o["damage_limit_mm"])
+
+    @property
+    def clean(self) -> bool:
+        return int(self.outcome["label"]) == 1
 
     @property
     def time_to_appropriate_s(self) -> float | None:
@@ -126,7 +140,7 @@ class TrialTrace:
     def scores(self) -> dict:
         lat = [x for x in self.latency_ms if not math.isnan(x)]
         return {"object": self.object, "start": self.start, "controller": self.controller,
-                "success": self.success, "time_to_appropriate_s": self.time_to_appropriate_s,
+                "success": self.success, "clean": self.clean, "time_to_appropriate_s": self.time_to_appropriate_s,
                 "agreement": self.agreement, "median_latency_ms": float(np.median(lat)) if lat else None,
                 "final_width_mm": self.command_width_mm[-1], "final_force_n": self.command_force_n[-1],
                 "label": LABELS[int(self.outcome["label"])]}
@@ -146,6 +160,20 @@ def _jpeg(frame: np.ndarray, quality: int | None) -> np.ndarray:
         return np.asarray(im.convert("RGB"))
 
 
+@contextlib.contextmanager
+def _torch_threads(threads: int | None):
+    """Run with ``threads`` torch threads, restoring the caller's setting afterwards."""
+    import torch
+
+    before = torch.get_num_threads()
+    if threads is not None:
+        torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def run_closed_loop(spec, assessor: GraspStateAssessor, controller: Controller, start: str,
                     config: ExperimentConfig = ExperimentConfig(), trial_config=None) -> TrialTrace:
     """One trial of ``controller`` from the ``start`` preset on object ``spec``; ``hold`` = no adjustment."""
@@ -156,9 +184,10 @@ def run_closed_loop(spec, assessor: GraspStateAssessor, controller: Controller, 
     command = controller.reset(width, force)
     assessor.reset()
     size = config.camera_size or assessor.preprocess.image_size
-    trace = TrialTrace(spec.name, start, controller.name)
-    with GraspSession(spec, command.width_mm, command.force_n, seed=config.seed, image_size=size,
-                      config=trial_config or TrialConfig()) as session:
+    trial_config = trial_config or TrialConfig()
+    trace = TrialTrace(spec.name, start, controller.name, lift_mm=trial_config.lift_mm)
+    with _torch_threads(config.threads), GraspSession(
+            spec, command.width_mm, command.force_n, seed=config.seed, image_size=size, config=trial_config) as session:
         while not session.done:
             tick = session.step_camera_tick()
             pixels = tactile_to_image(tick.tactile)
@@ -267,6 +296,7 @@ def summarise(scores: Iterable[dict]) -> list[dict]:
         agree = [r["agreement"] for r in rows if r["agreement"] is not None]
         out.append({"controller": controller, "start": start, "trials": len(rows),
                     "success_rate": float(np.mean([r["success"] for r in rows])),
+                    "clean_rate": float(np.mean([r["clean"] for r in rows])),
                     "settled": len(times), "mean_time_to_appropriate_s": float(np.mean(times)) if times else None,
                     "mean_agreement": float(np.mean(agree)) if agree else None})
     return out
@@ -278,9 +308,10 @@ def summary_markdown(summary: Sequence[dict]) -> str:
             return "–"
         return f"{100 * v:.0f} %" if pct else f"{v:.2f}"
 
-    lines = ["| controller | start | trials | success | settled | time to appropriate (s) | predicted = true |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| controller | start | trials | success | clean | settled | time to appropriate (s) | predicted = true |",
+             "|---|---|---|---|---|---|---|---|"]
     lines += [f"| {r['controller']} | {r['start']} | {r['trials']} | {fmt(r['success_rate'], True)} | "
+              f"{fmt(r['clean_rate'], True)} | "
               f"{r['settled']}/{r['trials']} | {fmt(r['mean_time_to_appropriate_s'])} | {fmt(r['mean_agreement'], True)} |"
               for r in summary]
     return "\n".join(lines) + "\n"

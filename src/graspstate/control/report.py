@@ -143,22 +143,27 @@ def _model_section(variants: Sequence[dict], out: Path) -> list[str]:
 def _control_section(batch: dict, out: Path) -> list[str]:
     summary = batch["summary"]
     lines = ["## Closed-loop grasp adjustment (paper section IV-C)", "",
-             "The fusion model assesses every camera tick; the controller adjusts width and force while the "
-             "object is lifted. *hold* = without adjustment. *paper* is the rule as printed (excessive -> "
-             "w+1, f+1: raises force on a crushing grasp), *paper-corrected* lowers force instead (w+1, f-1), "
-             "*adaptive* halves its steps on every sliding/excessive flip, acts only on a state seen on two "
-             "consecutive ticks and respects the gripper's limits.", "",
-             "Success: lifted without slipping and the final squeeze within the damage limit. Time to "
-             "appropriate: from the first tick until the true state is appropriate for good. Predicted = true: "
-             "share of assessed ticks during lift and hold.", "", summary_markdown(summary),
+             f"Model in the loop: **{batch.get('model', 'fusion')}**"
+             + (f" ({batch['model_reason']})" if batch.get("model_reason") else "") + ". "
+             "It assesses every camera tick; the controller adjusts width and force at once. *hold* = "
+             "without adjustment. *paper* is the rule as printed (excessive -> w+1, f+1: raises force on a "
+             "crushing grasp), *paper-corrected* lowers force instead (w+1, f-1), *adaptive* halves its steps "
+             "on every sliding/excessive flip, acts only on a state seen on two consecutive ticks and respects "
+             "the gripper's limits.", "",
+             "Success (at the end of the trial): the object is carried, not slipping, and squeezed no more than "
+             "its damage limit. Clean: the physics label of the whole trial is appropriate (never slipped, never "
+             "crushed). Time to appropriate: from the first tick until the true state is appropriate for good. "
+             "Predicted = true: share of assessed ticks during lift and hold.", "", summary_markdown(summary),
              f"![success rates]({plot_success(summary, out / 'success.png')})", "",
              "### Per trial", "",
-             "| object | start | controller | success | time to appropriate (s) | predicted = true | final width (mm) | final force (N) | physics label |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| object | start | controller | success | clean | time to appropriate (s) | predicted = true | "
+             "final width (mm) | final force (N) | physics label |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in batch["trials"]:
         t = "–" if r["time_to_appropriate_s"] is None else f"{r['time_to_appropriate_s']:.2f}"
-        lines.append(f"| {r['object']} | {r['start']} | {r['controller']} | {'yes' if r['success'] else 'no'} | {t} | "
-                     f"{_pct(r['agreement'])} | {r['final_width_mm']:.1f} | {r['final_force_n']:.1f} | {r['label']} |")
+        lines.append(f"| {r['object']} | {r['start']} | {r['controller']} | {'yes' if r['success'] else 'no'} | "
+                     f"{'yes' if r['clean'] else 'no'} | {t} | {_pct(r['agreement'])} | {r['final_width_mm']:.1f} | "
+                     f"{r['final_force_n']:.1f} | {r['label']} |")
     lines += ["", "### Control curves (solid: with adjustment, dashed: without)", ""]
     for png in batch["pngs"]:
         lines += [f"![{Path(png).stem}]({_copy(png, out / f'control_{Path(png).name}')})", ""]

@@ -10,7 +10,9 @@ pooling, since the pad is only 4x4): shear (x, y) changes over time reveal slidi
 (z) separates appropriate from excessive grasps. Its features are pooled by both mean and max
 over time and space, so a short slip event is not averaged away.
 
-BatchNorm after every conv makes it train quickly from scratch on small simulated datasets.
+BatchNorm after every conv makes it train quickly from scratch on small simulated datasets, and
+modality dropout (see ``_drop_one_modality``) keeps the fused model from leaning on the visual
+branch, which memorises training trials.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from graspstate.models.layers import (
     ModelConfig,
     check_dropout,
     check_positive_int,
+    check_probability,
     mlp,
     xavier_init,
 )
@@ -35,16 +38,19 @@ from graspstate.models.registry import register_model
 
 @dataclass
 class CompactC3DConfig(ModelConfig):
-    """``width``: channels of the first visual stage (later stages use 2x and 4x)."""
+    """``width``: channels of the first visual stage (later stages use 2x and 4x);
+    ``modality_dropout``: in training, the share of samples that lose one modality's features."""
 
     width: int = 16
     dropout: float = 0.2
+    modality_dropout: float = 0.3
     min_image_size = 16
 
     def __post_init__(self) -> None:
         super().__post_init__()
         check_dropout(self, self.dropout)
         check_positive_int(self, "width")
+        check_probability(self, "modality_dropout", allow_one=True)
 
 
 def _global_mean_max(x: torch.Tensor) -> torch.Tensor:
@@ -88,4 +94,23 @@ class CompactC3D(GraspStateModel):
             features.append(_global_mean_max(self.visual(visual)))
         if self.tactile is not None:
             features.append(_global_mean_max(self.tactile(tactile)))
-        return self.head(features[0] if len(features) == 1 else torch.cat(features, dim=1))
+        if len(features) == 1:
+            return self.head(features[0])
+        return self.head(torch.cat(self._drop_one_modality(*features), dim=1))
+
+    def _drop_one_modality(self, visual: torch.Tensor, tactile: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Modality dropout: zero one branch's features for a random share of training samples.
+
+        Trained on simulated grasps, the visual branch memorises trials and the fused model fell
+        below the tactile branch alone; forcing the head to classify from either branch alone
+        some of the time keeps both useful. Identity in eval mode (and so in ONNX).
+        """
+        p = self.cfg.modality_dropout
+        if not self.training or p == 0:
+            return visual, tactile
+        n = visual.shape[0]
+        dropped = torch.rand(n, 1, device=visual.device) < p
+        drop_visual = torch.rand(n, 1, device=visual.device) < 0.5
+        keep_visual = (~(dropped & drop_visual)).to(visual.dtype)
+        keep_tactile = (~(dropped & ~drop_visual)).to(tactile.dtype)
+        return visual * keep_visual, tactile * keep_tactile

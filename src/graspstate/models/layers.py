@@ -324,9 +324,16 @@ def xavier_init(module: nn.Module) -> None:
                 nn.init.zeros_(m.bias)
 
 
+def check_probability(cfg: ModelConfig, field: str, allow_one: bool = False) -> None:
+    value = getattr(cfg, field)
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not number or not (0.0 <= value and (value <= 1.0 if allow_one else value < 1.0)):
+        interval = "[0, 1]" if allow_one else "[0, 1)"
+        raise ValueError(f"{type(cfg).__name__}.{field}: expected a probability in {interval}, received {value!r}")
+
+
 def check_dropout(cfg: ModelConfig, value: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value < 1.0:
-        raise ValueError(f"{type(cfg).__name__}.dropout: expected a probability in [0, 1), received {value!r}")
+    check_probability(cfg, "dropout")
 
 
 def check_positive_int(cfg: ModelConfig, field: str) -> None:
