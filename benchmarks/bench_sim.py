@@ -5,7 +5,8 @@
    measured in the same run, is the same trial with the reference settings of DESIGN.md §5's probes
    (1 ms step instead of 1/360 s, default visual quality: shadows and multisampling on).
 2. Generator scaling: ``simulate`` with 2 workers against 1 worker on the same planned trials
-   (calibration precomputed and shared, so only the trials are timed).
+   (calibration precomputed and shared, so only the trials are timed), next to the 2-vs-1 scaling
+   of a pure CPU loop measured in the same run (on a shared machine the cores may not both be free).
 
 Run: MUJOCO_GL=egl .venv/bin/python benchmarks/bench_sim.py [--image-size 112] [--trials 12]
 The machine is shared: rerun when the figures look off.
@@ -93,6 +94,28 @@ def scaling(image_size: int, trials: int, tmp: Path) -> tuple[float, float]:
     return times[0], times[1]
 
 
+def _burn(_: int) -> float:
+    x = 0
+    for i in range(5_000_000):
+        x += i
+    return float(x)
+
+
+def machine_parallelism() -> float:
+    """2-process / 1-process throughput of a pure CPU loop: what the shared cores give right now."""
+    import multiprocessing as mp
+
+    t0 = time.perf_counter()
+    for i in range(4):
+        _burn(i)
+    one = time.perf_counter() - t0
+    with mp.get_context("fork").Pool(2) as pool:  # the children only burn CPU: fork is safe here
+        t0 = time.perf_counter()
+        pool.map(_burn, range(4))
+        two = time.perf_counter() - t0
+    return one / two
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--image-size", type=int, default=112)
@@ -112,7 +135,10 @@ def main() -> None:
         print(f"baseline (1 ms step, shadows+multisampling on): {base:.2f} simulated s / wall s, "
               f"{base_cpu:.2f} per CPU s; speed-up x{rate / base:.2f}")
         t1, t2 = scaling(args.image_size, args.trials, tmp)
-        print(f"generator, {args.trials} trials: 1 worker {t1:.1f} s, 2 workers {t2:.1f} s; scaling x{t1 / t2:.2f} (ideal 2.0)")
+        par = machine_parallelism()
+        print(f"generator, {args.trials} trials: 1 worker {t1:.1f} s, 2 workers {t2:.1f} s; scaling x{t1 / t2:.2f} "
+              f"(ideal 2.0; a pure CPU loop scales x{par:.2f} on this machine right now, "
+              f"so the generator reaches {100 * (t1 / t2) / par:.0f} % of what the cores allow)")
 
 
 if __name__ == "__main__":

@@ -292,8 +292,8 @@ def _add_control(p: argparse.ArgumentParser) -> None:
     p.add_argument("--run", required=True, help="training run folder (best/, stats.json, split.json)")
     p.add_argument("--object", help="one catalogue object; omit for the batch over the run's held-out objects")
     p.add_argument("--start", choices=["sliding", "excessive"], help="preset (default: both in batch mode)")
-    p.add_argument("--controller", action="append", help="hold, paper, paper-corrected, adaptive "
-                   "(repeatable; default: adaptive for one object, all three in batch mode)")
+    p.add_argument("--controller", action="append", choices=["hold", "paper", "paper-corrected", "adaptive"],
+                   help="repeatable; default: adaptive for one object, paper, paper-corrected and adaptive in batch mode")
     p.add_argument("--out", help="output folder (default: RUN/control)")
     p.add_argument("--force-quantum", type=float, help="quantise force commands (2 = the older RG2)")
     p.add_argument("--seed", type=int, default=0)
@@ -302,11 +302,18 @@ def _add_control(p: argparse.ArgumentParser) -> None:
 @command("control", "closed-loop grasp adjustment in the simulator, with and without adjustment (PNG + JSON)")
 @arguments(_add_control)
 def _control(args) -> int:
-    from graspstate.control.experiments import (
-        DEFAULT_CONTROLLERS, STARTS, ExperimentConfig, run_batch, run_control, summary_markdown,
-    )
+    from graspstate.control.experiments import ExperimentConfig
 
-    config = ExperimentConfig(force_quantum_n=args.force_quantum, seed=args.seed)
+    try:
+        return _control_run(args, ExperimentConfig(force_quantum_n=args.force_quantum, seed=args.seed))
+    except (ValueError, KeyError, FileNotFoundError) as exc:
+        print(f"graspstate control: {exc}", file=sys.stderr)
+        return 2
+
+
+def _control_run(args, config) -> int:
+    from graspstate.control.experiments import DEFAULT_CONTROLLERS, STARTS, run_batch, run_control, summary_markdown
+
     if args.object:
         if not args.start:
             print("--start sliding|excessive is required with --object", file=sys.stderr)
@@ -337,7 +344,11 @@ def _demo(args) -> int:
     from graspstate.control.demo import DemoConfig, run_demo
 
     overrides = {"out": args.out} if args.out else {}
-    config = DemoConfig.from_yaml(args.config, **overrides) if args.config else DemoConfig(**overrides)
+    try:
+        config = DemoConfig.from_yaml(args.config, **overrides) if args.config else DemoConfig(**overrides)
+    except ValueError as exc:
+        print(f"graspstate demo: {exc}", file=sys.stderr)
+        return 2
     run_demo(config)
     return 0
 

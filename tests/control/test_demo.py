@@ -71,6 +71,11 @@ def test_control_cli_on_the_demo_run(demo, tmp_path, capsys):
     assert "'controller': 'hold'" in out and "'controller': 'paper'" in out
     assert (tmp_path / "yogurt_cup_sliding.png").is_file() and (tmp_path / "yogurt_cup_sliding.json").is_file()
     assert main(["control", "--run", run, "--object", "yogurt_cup"]) == 2  # --start is required
+    capsys.readouterr()
+    assert main(["control", "--run", run, "--object", "teapot", "--start", "sliding"]) == 2
+    assert "unknown object 'teapot'" in capsys.readouterr().err
+    assert main(["control", "--run", str(tmp_path / "nowhere")]) == 2
+    assert "not a training run folder" in capsys.readouterr().err
 
 
 def test_demo_config_validation_and_yaml(tmp_path):

@@ -259,13 +259,14 @@ def plot_traces(traces: Sequence[TrialTrace], path: Path | str, title: str) -> P
     for k, tr in enumerate(traces):
         style = "-" if tr.adjusted else "--"
         colour = f"C{k}"
+        width = max(3.0 - 0.6 * k, 1.0)  # earlier curves wider, so identical ones stay visible
         label = tr.controller if tr.adjusted else "without adjustment"
         t = np.asarray(tr.time_s)
         pred = np.where(np.asarray(tr.predicted) < 0, np.nan, tr.predicted)
-        axes[0].plot(t, tr.command_width_mm, style, color=colour, label=label)
-        axes[1].plot(t, tr.command_force_n, style, color=colour)
-        axes[2].step(t, pred, style, color=colour, where="post")
-        axes[3].step(t, tr.true_state, style, color=colour, where="post")
+        axes[0].plot(t, tr.command_width_mm, style, color=colour, label=label, lw=width)
+        axes[1].plot(t, tr.command_force_n, style, color=colour, lw=width)
+        axes[2].step(t, pred, style, color=colour, where="post", lw=width)
+        axes[3].step(t, tr.true_state, style, color=colour, where="post", lw=width)
     for ax, name in zip(axes, ("width (mm)", "force (N)", "predicted state", "true state")):
         ax.set_ylabel(name)
         ax.grid(alpha=0.3)
