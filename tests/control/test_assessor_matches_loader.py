@@ -72,3 +72,23 @@ def test_single_modality_model_gets_only_its_input(tmp_path):
     decisions = _stream_case(GraspStateAssessor(model, None, spec), recording)
     assert any(d is not None for d in decisions)
     assert all(v is None and t is not None for v, t in model.seen)
+
+
+def test_simulated_trial_streams_into_the_loaders_exact_tensors(tmp_path):
+    from graspstate.data.layout import write_case
+    from graspstate.sim.objects import load_catalogue
+    from graspstate.sim.trial import TrialConfig, run_trial
+
+    spec = load_catalogue().get("yogurt_cup")
+    result = run_trial(spec, 60.0, 12.0, seed=3, image_size=16, config=TrialConfig(lift_mm=4.0, hold_s=0.05))
+    write_case(tmp_path, spec.name, result.case_name, result.recording)
+    spec_w = WindowSpec(length=5)
+    ds = GSAWindowDataset(tmp_path, None, spec_w, image_size=16, progress=False)
+    stats = ds.compute_stats()
+    ds.set_stats(stats)
+    model = _Capture(create_model("compact_c3d", image_size=16, width=4).eval())
+    decisions = _stream_case(GraspStateAssessor(model, stats, spec_w), read_case(tmp_path / ds.case_keys[0]))
+    assert len(model.seen) == len(ds) > 10 and sum(d is not None for d in decisions) == len(ds)
+    for k, (visual, tactile) in enumerate(model.seen):
+        v_ref, t_ref, _ = ds[k]
+        assert torch.equal(visual[0], v_ref) and torch.equal(tactile[0], t_ref), f"window {k} differs"

@@ -31,6 +31,7 @@ def test_demo_writes_one_report_with_every_section(demo, capsys):
         assert heading in text
     for modality in ("fusion", "visual", "tactile"):
         assert re.search(rf"\| compact_c3d \| {modality} \| \d+\.\d \|", text), f"no metrics row for {modality}"
+    assert re.search(r"Assessor latency per camera tick .*: median of the trials' medians \d+\.\d\d ms", text)
     assert "| hold | excessive | 1 |" in text and "| paper-corrected | excessive | 1 |" in text
     assert re.search(r"Model in the loop: \*\*compact_c3d \((fusion|visual|tactile)\)\*\* \(best validation F1", text)
     for png in re.findall(r"\]\(([^)]+\.png)\)", text):

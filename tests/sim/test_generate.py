@@ -134,6 +134,8 @@ def test_presets_aim_at_each_label_and_are_distinct(catalogue):
         if p.mechanism == "width":
             assert p.width_mm < spec.width_mm
     assert plans == plan_object(spec, cal, 30, seed=1)
+    close = plan_object(spec, _calibration(10.0, 12.0), 30, seed=1)  # thresholds too close for margins
+    assert {p.force_n for p in close if p.target_label == 1 and p.mechanism == "force"} == {11}
     with pytest.raises(ValueError, match="no room|do not"):
         plan_object(spec, _calibration(20.0, 12.0), 3, seed=1)
 

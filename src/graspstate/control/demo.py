@@ -195,9 +195,8 @@ def train_variant(config: DemoConfig, data: Path, held: list[str], modality: str
     # interrupted one continues, and a changed setting never collides with an old checkpoint
     digest = hashlib.sha1(json.dumps(tc.to_dict(), sort_keys=True).encode()).hexdigest()[:10]
     run = Path(config.out) / "runs" / f"{config.model}_{modality}-{digest}"
-    started = time.perf_counter()
     result = train(tc, run, resume=True, progress=config.progress)
-    seconds = time.perf_counter() - started
+    seconds = sum(r.get("seconds", 0.0) for r in result.history)  # epochs' own time, also when reused
     evaluation = evaluate_run(run, split="test", progress=config.progress)
     return {"modality": modality, "run": str(run), "best_epoch": result.best_epoch, "best_val": result.best_val,
             "epochs_run": len(result.history), "train_seconds": seconds, "evaluation": evaluation}

@@ -140,6 +140,14 @@ def _model_section(variants: Sequence[dict], out: Path) -> list[str]:
     return lines + [""]
 
 
+def _latency_line(trials: Sequence[dict]) -> str:
+    medians = [r["median_latency_ms"] for r in trials if r.get("median_latency_ms") is not None]
+    if not medians:
+        return ""
+    return (f"Assessor latency per camera tick (window build + preprocessing + model, one torch thread): "
+            f"median of the trials' medians {np.median(medians):.2f} ms, worst trial median {max(medians):.2f} ms.\n")
+
+
 def _control_section(batch: dict, out: Path) -> list[str]:
     summary = batch["summary"]
     lines = ["## Closed-loop grasp adjustment (paper section IV-C)", "",
@@ -154,6 +162,7 @@ def _control_section(batch: dict, out: Path) -> list[str]:
              "its damage limit. Clean: the physics label of the whole trial is appropriate (never slipped, never "
              "crushed). Time to appropriate: from the first tick until the true state is appropriate for good. "
              "Predicted = true: share of assessed ticks during lift and hold.", "", summary_markdown(summary),
+             _latency_line(batch["trials"]),
              f"![success rates]({plot_success(summary, out / 'success.png')})", "",
              "### Per trial", "",
              "| object | start | controller | success | clean | time to appropriate (s) | predicted = true | "

@@ -146,6 +146,11 @@ def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int) ->
     hold_force = 1.5 * max(f_slip, spec.estimated_slip_force_n())
     lo_d, hi_d = cal.squeeze_at(hold_force) + 0.5, 0.85 * spec.damage_limit_mm
     width_mechanism = {SLIDING: True, APPROPRIATE: lo_d < hi_d and hold_force < hi_f, EXCESSIVE: False}
+    # force-limited appropriate grasps keep a margin from both thresholds, or sit midway when the
+    # thresholds are too close for margins
+    appropriate_forces = (1.15 * f_slip + 0.5, 0.9 * f_dmg)
+    if appropriate_forces[1] < appropriate_forces[0]:
+        appropriate_forces = (0.5 * (f_slip + f_dmg),) * 2
     used: set[tuple[str, int]] = set()
     plans = []
     for i in range(n_trials):
@@ -158,7 +163,7 @@ def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int) ->
             elif target == SLIDING:  # grip too loose: target width just inside the object
                 force = _between(rng, f_slip, hi_f)
             elif target == APPROPRIATE and mech == "force":
-                force = _between(rng, 1.15 * f_slip + 0.5, max(1.15 * f_slip + 1.0, 0.9 * f_dmg))
+                force = _between(rng, *appropriate_forces)
             elif target == APPROPRIATE:  # high force, but the width stops the squeeze short of damage
                 force = _between(rng, min(1.2 * f_dmg, hi_f), hi_f)
             else:
