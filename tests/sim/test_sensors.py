@@ -1,8 +1,10 @@
+import ctypes.util
 import os
 import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from graspstate.sim.sensors import (
     TACTILE_NORMAL_FULL_SCALE_N, TACTILE_SHEAR_FULL_SCALE_N, image_to_tactile, tactile_to_image,
@@ -36,3 +38,10 @@ def test_unusable_backend_gives_an_error_naming_mujoco_gl():
     proc = _render_in_subprocess("glx")
     assert proc.returncode != 0
     assert "RenderingUnavailable" in proc.stderr and "MUJOCO_GL" in proc.stderr
+
+
+@pytest.mark.skipif(ctypes.util.find_library("OSMesa") is not None, reason="OSMesa is installed here")
+def test_missing_osmesa_gives_an_error_naming_mujoco_gl():
+    proc = _render_in_subprocess("osmesa")
+    assert proc.returncode != 0
+    assert "MUJOCO_GL='osmesa'" in proc.stderr and "libOSMesa" in proc.stderr

@@ -1,7 +1,8 @@
 # The simulator's 16 deformable objects (docs/simulator.md explains every field).
 # size_mm: full extents, x = grasp axis (between the fingers), z = height.
 # Slip threshold ~ mass*g / (2*friction); damage threshold ~ (young * face area / width) * damage_limit_mm.
-# The catalogue is tuned so that both thresholds fall inside the RG2's 3-40 N with the slip one lower.
+# Tuned so both thresholds fall inside the RG2's 3-40 N (slip lower) and overlap across objects,
+# so that the force level alone does not give the label away on an unseen object.
 held_out: [tofu_box, yogurt_cup, bath_sponge]   # default test objects (one per shape)
 objects:
   foam_cube:     {shape: box, size_mm: [50, 50, 50], mass_kg: 0.35, young_pa: 3.0e4, poisson: 0.30, damping: 0.002, friction: 0.25, damage_limit_mm: 12, rgb1: [0.90, 0.30, 0.10], rgb2: [0.10, 0.30, 0.90]}
