@@ -94,3 +94,12 @@ def test_recording_shape_checks():
         CaseRecording(good.visual, good.visual_times, good.tactile[:, :3], good.tactile_times)
     with pytest.raises(ValueError, match="visual time stamps"):
         CaseRecording(good.visual, good.visual_times[:2], good.tactile, good.tactile_times)
+
+
+def test_tactile_jpg_keeps_single_taxel_detail(tmp_path):
+    """4x4 tactile frames are written without chroma subsampling, so each taxel keeps its value."""
+    rng = np.random.default_rng(0)
+    frame = rng.integers(0, 256, (4, 4, 3), dtype=np.uint8)
+    layout.write_image(tmp_path / "t.jpg", frame)
+    err = np.abs(layout.read_image(tmp_path / "t.jpg").astype(int) - frame)
+    assert err.mean() < 6 and err.max() <= 24  # 4:2:0 gives a mean error of ~44 on this frame

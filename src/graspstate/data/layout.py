@@ -263,7 +263,11 @@ def read_case(path: os.PathLike | str, tactile_csv: os.PathLike | str | None = N
 
 
 def write_image(path: Path, frame: np.ndarray, quality: int = 95) -> None:
-    Image.fromarray(np.ascontiguousarray(frame, dtype=np.uint8), "RGB").save(path, "JPEG", quality=quality)
+    """Save an RGB frame as JPEG. Frames no larger than the taxel grid keep full chroma (4:4:4):
+    PIL's default 4:2:0 would average each 2x2 block of taxels and lose single-taxel detail."""
+    frame = np.ascontiguousarray(frame, dtype=np.uint8)
+    subsampling = 0 if frame.shape[0] <= TAXEL_GRID[0] and frame.shape[1] <= TAXEL_GRID[1] else -1
+    Image.fromarray(frame, "RGB").save(path, "JPEG", quality=quality, subsampling=subsampling)
 
 
 def write_case(
