@@ -6,8 +6,9 @@ pixels, like the real recordings), then runs the training loop's own ``train_ste
 - the compact model reading frames from the JPGs, batches made on demand (the baseline: the
   reference's way),
 - the compact model reading from the packed uint8 cache: on demand, with the loop's background
-  prefetch (what ``graspstate train`` does with ``num_workers: 0``), and with one loader worker,
-- C3D-VTFN (the paper's 78.5 M parameter network) reading from the cache with prefetch.
+  on demand (what ``graspstate train`` does on a CPU), with the loop's background prefetch (what it
+  does beside a GPU with ``num_workers: 0``), and with one loader worker,
+- C3D-VTFN (the paper's 78.5 M parameter network) reading from the cache on demand.
 
 For each it prints samples/s, the ratio against the baseline and the share of wall time spent in
 ``next(loader)`` (target: < 10% with the cache). The machine may be shared: rerun for stable figures.
@@ -93,12 +94,12 @@ def main(argv: list[str] | None = None) -> int:
                            batch_size=args.batch_size, device="cpu")
         cached = base.replace(cache_dir=str(Path(tmp) / "cache"))
         rows = [("compact_c3d, JPG decode, no prefetch (baseline)", base, args.steps, False),
-                ("compact_c3d, uint8 cache, no prefetch", cached, args.steps, False),
-                ("compact_c3d, uint8 cache + prefetch (as train)", cached, args.steps, True),
+                ("compact_c3d, uint8 cache (train on CPU)", cached, args.steps, False),
+                ("compact_c3d, uint8 cache + prefetch (train on CUDA)", cached, args.steps, True),
                 ("compact_c3d, uint8 cache, 1 loader worker", cached.replace(num_workers=1), args.steps, False)]
         if args.c3d_steps:
-            rows.append(("c3d_vtfn, uint8 cache + prefetch (as train)", cached.replace(model="c3d_vtfn"),
-                         args.c3d_steps, True))
+            rows.append(("c3d_vtfn, uint8 cache (train on CPU)", cached.replace(model="c3d_vtfn"),
+                         args.c3d_steps, False))
         baseline = None
         print(f"{'setting':48s} {'samples/s':>10s} {'x baseline':>10s} {'data wait':>10s}")
         for name, config, steps, prefetch in rows:

@@ -57,6 +57,9 @@ class DemoConfig:
     batch_size: int = 32
     lr: float = 1e-3
     data_fraction: float = 0.5  # windows overlap (step 1): half of them per epoch loses little
+    # training-time visual jitter (TrainConfig.augment: VisualAugment fields, true = its defaults,
+    # false = off); without it the visual model keys on the training objects' colours
+    augment: bool | dict[str, float] = True
     # closed loop
     closed_loop_model: str = "best-val"  # a modality, or the variant with the best validation F1
     controllers: tuple[str, ...] = DEFAULT_CONTROLLERS
@@ -125,8 +128,10 @@ class DemoConfig:
 
     def data_key(self, objects: list[str], held_out: list[str]) -> dict[str, Any]:
         """Everything that decides the simulated dataset (its cache key)."""
+        # the whole trial config (not only the overrides): a change of the simulator's defaults,
+        # e.g. its tactile sensor model, must not reuse a dataset made with the old ones
         return {"objects": objects, "held_out": held_out, "trials_per_object": self.trials_per_object,
-                "image_size": self.image_size, "trial": self.trial, "seed": self.seed}
+                "image_size": self.image_size, "trial": asdict(self.trial_config()), "seed": self.seed}
 
 
 class _Stages:
@@ -188,7 +193,7 @@ def train_variant(config: DemoConfig, data: Path, held: list[str], modality: str
         "data": str(data), "image_size": config.image_size, "test_objects": list(held),
         "val_count": config.val_objects, "split_seed": config.seed, "epochs": config.epochs,
         "patience": config.patience, "batch_size": config.batch_size, "lr": config.lr, "seed": config.seed,
-        "device": "cpu", "amp": False, "data_fraction": config.data_fraction,
+        "device": "cpu", "amp": False, "data_fraction": config.data_fraction, "augment": config.augment,
         "cache_dir": str(data.parent / f"{data.name}-cache"),
     }, source="demo")
     # one folder per training setting: a finished run is reused (resume returns at once), an

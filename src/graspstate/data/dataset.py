@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Mapping
 
@@ -161,6 +161,81 @@ class GSAWindowDataset(Dataset):
         if not self.sources:
             raise ValueError(f"{self.root}: no cases loaded, cannot compute normalisation statistics")
         return compute_stats(source.all_frames() for source in self.sources)
+
+
+@dataclass(frozen=True)
+class VisualAugment:
+    """Training-time jitter of a window's visual frames, the same for every frame of the window.
+
+    Simulated objects differ in their checker colours, and with few training objects a visual
+    model keys on those colours instead of on the squeeze (shape) and the slip (motion). The jitter
+    acts on normalised frames: each colour channel is scaled by ``1 +- contrast`` and shifted by
+    ``+- brightness`` standard deviations, the channels are permuted with probability
+    ``channel_shuffle``, and the frames are shifted by up to ``shift`` of the image size (edge
+    pixels repeated). One draw per window: the motion between frames, the tactile frames (left
+    untouched) and the label stay consistent. Applied only to the training split.
+    """
+
+    brightness: float = 0.3
+    contrast: float = 0.3
+    channel_shuffle: float = 0.5
+    shift: float = 0.08
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
+                raise ValueError(f"VisualAugment.{f.name}: expected a number in [0, 1], got {value!r}")
+
+    def apply(self, visual: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
+        """``visual`` [3, m, H, W] (normalised) -> the jittered window (a new tensor)."""
+        channels = visual.shape[0]
+        gain = torch.from_numpy(rng.uniform(1 - self.contrast, 1 + self.contrast, channels).astype(np.float32))
+        offset = torch.from_numpy(rng.uniform(-self.brightness, self.brightness, channels).astype(np.float32))
+        out = visual * gain[:, None, None, None] + offset[:, None, None, None]
+        if rng.random() < self.channel_shuffle:
+            out = out[torch.from_numpy(rng.permutation(channels))]
+        max_shift = int(round(self.shift * visual.shape[-1]))
+        if max_shift > 0:
+            dy, dx = (int(v) for v in rng.integers(-max_shift, max_shift + 1, 2))
+            out = _shift_frames(out, dy, dx)
+        return out.contiguous()
+
+
+def _shift_frames(x: torch.Tensor, dy: int, dx: int) -> torch.Tensor:
+    """Shift [..., H, W] by (dy, dx) pixels, repeating the edge pixels into the gap."""
+    h, w = x.shape[-2:]
+    rows = torch.clamp(torch.arange(h) - dy, 0, h - 1)
+    cols = torch.clamp(torch.arange(w) - dx, 0, w - 1)
+    return x[..., rows[:, None], cols[None, :]]
+
+
+class AugmentedWindows(Dataset):
+    """``base`` with :class:`VisualAugment` applied to each visual window (for the training split only).
+
+    The draw for window ``k`` depends only on (``seed``, epoch, ``k``), so a resumed run sees the same
+    augmentation and the loader's background thread never touches the global RNG; the training loop
+    calls :meth:`set_epoch` before each epoch. ``labels`` (the base's, without decoding) is kept for
+    the loop's class checks.
+    """
+
+    def __init__(self, base: Dataset, augment: VisualAugment, seed: int, labels: np.ndarray):
+        self.base, self.augment, self.seed = base, augment, int(seed)
+        self.labels = np.asarray(labels, dtype=np.int64)
+        if len(self.labels) != len(base):
+            raise ValueError(f"AugmentedWindows: {len(self.labels)} labels for {len(base)} windows")
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return len(self.base)
+
+    def __getitem__(self, k: int) -> tuple[torch.Tensor, torch.Tensor, int]:
+        visual, tactile, label = self.base[k]
+        rng = np.random.default_rng([self.seed, self.epoch, int(k) % len(self)])
+        return self.augment.apply(visual, rng), tactile, label
 
 
 def build_datasets(

@@ -12,12 +12,18 @@ Tactile image (the GSA layout's 4x4 RGB JPG, R, G, B = x, y, z), fixed scaling::
     B = 255 * normal / TACTILE_NORMAL_FULL_SCALE_N           (z: pressing into the pad > 0)
 
 clipped to 0-255 and rounded; forces are per taxel in newtons.
+
+The pad's output is not the contact force itself: :class:`TactileSensorModel` turns it into what a
+XELA uSkin reports (per-taxel gains and offsets, baseline drift, crosstalk between neighbouring
+taxels, white noise, saturation, and a few dead or stuck channels, as in the real recordings). A
+noiseless force readout would make the tactile stream an unrealistic shortcut.
 """
 
 from __future__ import annotations
 
 import os
 import sys
+from dataclasses import dataclass, fields
 
 import mujoco
 import numpy as np
@@ -30,14 +36,100 @@ TAXEL_ROWS = TAXEL_COLS = 4
 SPREAD_SIGMA_TAXELS = 0.6  # Gaussian spread of a point load, in taxel pitches
 
 
+@dataclass(frozen=True)
+class TactileSensorModel:
+    """How a uSkin-like pad distorts the true taxel forces; every field 0 gives the ideal sensor.
+
+    Per trial (drawn once from the trial's seed): a sensitivity gain per taxel and axis,
+    uniform in ``1 +- gain_spread``; a baseline offset per taxel and axis, N(0, ``offset_n``);
+    a baseline drift rate, N(0, ``drift_n_per_s``) per second; dead channels (read 0) with
+    probability ``dead_channel_prob`` and channels stuck at full scale (like the real recordings'
+    channels pinned at 1.0) with probability ``stuck_channel_prob``. Per reading: each taxel also
+    picks up ``crosstalk`` times the load of each of its 4-neighbours, white noise N(0, ``noise_n``)
+    is added, and the normal axis saturates at ``saturation_n`` (shear at ``shear_saturation_n``;
+    0 disables saturation).
+    """
+
+    noise_n: float = 0.03
+    offset_n: float = 0.05
+    gain_spread: float = 0.25
+    drift_n_per_s: float = 0.03
+    crosstalk: float = 0.06
+    saturation_n: float = 2.0
+    shear_saturation_n: float = 0.6
+    dead_channel_prob: float = 0.02
+    stuck_channel_prob: float = 0.01
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
+                raise ValueError(f"TactileSensorModel.{f.name}={value!r}: expected a finite number >= 0")
+        for name in ("gain_spread", "dead_channel_prob", "stuck_channel_prob"):
+            if getattr(self, name) >= 1:
+                raise ValueError(f"TactileSensorModel.{name}={getattr(self, name)!r}: expected a number below 1")
+        if self.dead_channel_prob + self.stuck_channel_prob >= 1:
+            raise ValueError("TactileSensorModel: dead_channel_prob + stuck_channel_prob must be below 1")
+
+    @classmethod
+    def ideal(cls) -> "TactileSensorModel":
+        """The undistorted force readout (every effect off)."""
+        return cls(**{f.name: 0.0 for f in fields(cls)})
+
+
+class _SensorInstance:
+    """One pad's drawn imperfections (fixed for a trial) and the per-reading distortion."""
+
+    def __init__(self, model: TactileSensorModel, rng: np.random.Generator):
+        shape = (TAXEL_ROWS, TAXEL_COLS, 3)
+        self.model, self.rng = model, rng
+        self.gain = rng.uniform(1.0 - model.gain_spread, 1.0 + model.gain_spread, shape)
+        self.offset = rng.normal(0.0, 1.0, shape) * model.offset_n
+        self.drift = rng.normal(0.0, 1.0, shape) * model.drift_n_per_s
+        u = rng.random(shape)
+        self.dead = u < model.dead_channel_prob
+        self.stuck = (~self.dead) & (u < model.dead_channel_prob + model.stuck_channel_prob)
+        self.full_scale = np.broadcast_to(
+            np.array([TACTILE_SHEAR_FULL_SCALE_N, TACTILE_SHEAR_FULL_SCALE_N, TACTILE_NORMAL_FULL_SCALE_N]), shape)
+
+    def _finish(self, reading: np.ndarray) -> np.ndarray:
+        m = self.model
+        if m.saturation_n > 0:
+            reading[..., 2] = np.minimum(reading[..., 2], m.saturation_n)
+        if m.shear_saturation_n > 0:
+            reading[..., :2] = np.clip(reading[..., :2], -m.shear_saturation_n, m.shear_saturation_n)
+        reading[self.dead] = 0.0
+        reading[self.stuck] = self.full_scale[self.stuck]
+        return reading
+
+    def idle(self, time_s: float) -> np.ndarray:
+        """The noise-free reading of an unloaded pad at ``time_s`` (offset + drift, dead/stuck channels)."""
+        return self._finish(self.offset + self.drift * time_s)
+
+    def apply(self, forces: np.ndarray, time_s: float) -> np.ndarray:
+        """True taxel forces [4, 4, 3] (N) -> what the sensor reports at ``time_s``."""
+        m = self.model
+        coupled = forces
+        if m.crosstalk > 0:
+            padded = np.pad(forces, ((1, 1), (1, 1), (0, 0)))
+            neighbours = padded[:-2, 1:-1] + padded[2:, 1:-1] + padded[1:-1, :-2] + padded[1:-1, 2:]
+            coupled = forces + m.crosstalk * neighbours
+        reading = self.gain * coupled + self.offset + self.drift * time_s
+        if m.noise_n > 0:
+            reading = reading + self.rng.normal(0.0, m.noise_n, reading.shape)
+        return self._finish(reading)
+
+
 class TaxelPad:
     """Bins the contact forces on one pad geom into a [4, 4, 3] array (shear x, shear y, normal) in N.
 
     Row 0 is the top row of the pad, column 0 the -y edge; taxels are numbered row by row.
+    :meth:`read` reports through ``sensor`` (the ideal readout when None); the undistorted forces
+    of the last reading stay in ``last_true`` (the ground truth, e.g. the state's normal force).
     """
 
     def __init__(self, model: mujoco.MjModel, geom_name: str, inward_axis: float = 1.0,
-                 noise_n: float = 0.0, rng: np.random.Generator | None = None):
+                 sensor: TactileSensorModel | None = None, rng: np.random.Generator | None = None):
         self.model = model
         self.geom_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, geom_name)
         if self.geom_id < 0:
@@ -48,8 +140,9 @@ class TaxelPad:
         self._centres_u = -half_w + pitch_u * (np.arange(TAXEL_COLS) + 0.5)
         self._centres_v = half_h - pitch_v * (np.arange(TAXEL_ROWS) + 0.5)  # row 0 at the top
         self._sigma = SPREAD_SIGMA_TAXELS * 0.5 * (pitch_u + pitch_v)
-        self.noise_n = float(noise_n)
         self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.sensor = _SensorInstance(sensor if sensor is not None else TactileSensorModel.ideal(), self.rng)
+        self.last_true = np.zeros((TAXEL_ROWS, TAXEL_COLS, 3), dtype=np.float32)
         self._f6 = np.zeros(6)
 
     def contact_forces(self, data: mujoco.MjData) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -67,8 +160,8 @@ class TaxelPad:
             out.append((rot.T @ (c.pos - centre), rot.T @ on_pad))
         return out
 
-    def read(self, data: mujoco.MjData) -> np.ndarray:
-        """The pad's reading now: float32 [4, 4, 3] = (shear x, shear y, normal) per taxel, in N."""
+    def true_forces(self, data: mujoco.MjData) -> np.ndarray:
+        """The undistorted contact forces now: float64 [4, 4, 3] = (shear x, shear y, normal), in N."""
         forces = np.zeros((TAXEL_ROWS, TAXEL_COLS, 3))
         for pos, f in self.contact_forces(data):
             du = (self._centres_u - pos[1]) ** 2
@@ -77,9 +170,13 @@ class TaxelPad:
             w /= w.sum()
             # normal: the object pushes the pad outwards, i.e. against its inward axis
             forces += w[..., None] * np.array([f[1], f[2], -self.inward * f[0]])
-        if self.noise_n > 0:
-            forces += self.rng.normal(0.0, self.noise_n, forces.shape)
-        return forces.astype(np.float32)
+        return forces
+
+    def read(self, data: mujoco.MjData) -> np.ndarray:
+        """The sensor's reading now: float32 [4, 4, 3] = (shear x, shear y, normal) per taxel, in N."""
+        forces = self.true_forces(data)
+        self.last_true = forces.astype(np.float32)
+        return self.sensor.apply(forces, float(data.time)).astype(np.float32)
 
 
 def tactile_to_image(forces: np.ndarray) -> np.ndarray:

@@ -25,11 +25,12 @@ from graspstate.sim.objects import ObjectSpec
 from graspstate.sim.scene import (
     MAX_WIDTH_MM, SceneVariation, build_mjcf, clamp_command, joint_to_width, width_to_joint,
 )
-from graspstate.sim.sensors import TaxelPad, WristCamera, tactile_to_image
+from graspstate.sim.sensors import TactileSensorModel, TaxelPad, WristCamera, tactile_to_image
 
 SLIDING, APPROPRIATE, EXCESSIVE = 0, 1, 2
 PHASES = ("approach", "close", "lift", "hold")
 # Columns of ``state_per_visual_frame`` (one row per visual frame) and of GraspState.as_row().
+_SENSOR = TactileSensorModel()  # the defaults of the tactile_* fields below
 STATE_COLUMNS = (
     "time_ms", "phase", "state", "width_mm", "deformation_mm", "slip_mm", "slip_speed_mm_s",
     "object_lift_mm", "stage_lift_mm", "normal_force_n", "command_width_mm", "command_force_n",
@@ -52,7 +53,16 @@ class TrialConfig:
     tactile_hz: float = 60.0
     slip_threshold_mm: float = 3.0  # relative slip that makes a trial "sliding" (15 % of the lift)
     slip_speed_threshold_mm_s: float = 4.0  # instantaneous slip speed that makes a frame "sliding"
-    tactile_noise_n: float = 0.01  # Gaussian noise per taxel axis
+    # the taxel pad's sensor model (sensors.TactileSensorModel, same names without "tactile_")
+    tactile_noise_n: float = _SENSOR.noise_n  # white noise per reading, taxel and axis
+    tactile_offset_n: float = _SENSOR.offset_n  # per-taxel baseline offset (std)
+    tactile_gain_spread: float = _SENSOR.gain_spread  # per-taxel sensitivity 1 +- this
+    tactile_drift_n_per_s: float = _SENSOR.drift_n_per_s  # baseline drift rate (std)
+    tactile_crosstalk: float = _SENSOR.crosstalk  # share of each 4-neighbour's load picked up
+    tactile_saturation_n: float = _SENSOR.saturation_n  # normal saturation per taxel (0: none)
+    tactile_shear_saturation_n: float = _SENSOR.shear_saturation_n  # shear saturation (0: none)
+    tactile_dead_channel_prob: float = _SENSOR.dead_channel_prob  # channels reading 0
+    tactile_stuck_channel_prob: float = _SENSOR.stuck_channel_prob  # channels stuck at full scale
     time_base_ms: float = 1.5645566e12  # epoch-ms style time stamps start here (a real-data era)
 
     def __post_init__(self) -> None:
@@ -67,6 +77,16 @@ class TrialConfig:
             raise ValueError("TrialConfig.lift_start_s must come after close_start_s")
         if self.tactile_hz < self.camera_hz:
             raise ValueError("TrialConfig.tactile_hz must be >= camera_hz")
+        try:
+            self.sensor_model()
+        except ValueError as exc:
+            raise ValueError(f"TrialConfig: {exc} (set through the tactile_* fields)") from None
+
+    def sensor_model(self) -> TactileSensorModel:
+        """The taxel pad's sensor model from the ``tactile_*`` fields."""
+        prefix = "tactile_"
+        return TactileSensorModel(**{f.name[len(prefix):]: getattr(self, f.name) for f in fields(self)
+                                     if f.name.startswith(prefix) and f.name != "tactile_hz"})
 
     @property
     def lift_end_s(self) -> float:
@@ -107,7 +127,7 @@ class GraspState:
     slip_speed_mm_s: float
     object_lift_mm: float
     stage_lift_mm: float
-    normal_force_n: float  # summed normal force on the taxel pad
+    normal_force_n: float  # summed true normal force on the taxel pad (before the sensor model)
     command_width_mm: float
     command_force_n: float
     in_contact: bool  # both pads touch the object
@@ -183,7 +203,7 @@ class GraspSession:
                                       for i in (0, 1) for j in (0, 1) for k in (0, 1)])
         if np.any(self._node_bodies < 0):
             raise RuntimeError("the object flex has no trilinear node bodies object_<i>_<j>_<k>")
-        self.pad = TaxelPad(m, "pad_left", inward_axis=1.0, noise_n=config.tactile_noise_n, rng=rng)
+        self.pad = TaxelPad(m, "pad_left", inward_axis=1.0, sensor=config.sensor_model(), rng=rng)
         self.camera = WristCamera(m, image_size) if render else None
         self.image_size = int(image_size)
 
@@ -326,10 +346,11 @@ class GraspSession:
             mujoco.mj_step(self.model, self.data)
             self._step += 1
         self._track()
-        reading = readings[-1] if readings else self.pad.read(self.data)
+        if not readings:  # the state's normal force: the pad's true forces at its last reading
+            self.pad.read(self.data)
         frame = self.camera.render(self.data) if self.camera is not None else None
         self._next_camera += 1
-        self._last_state = self._state(float(reading[..., 2].sum()))
+        self._last_state = self._state(float(self.pad.last_true[..., 2].sum()))
         tactile = np.stack(readings) if readings else np.zeros((0, 4, 4, 3), np.float32)
         return Tick(frame, self._last_state.time_ms, tactile, np.asarray(times, np.float64), self._last_state)
 

@@ -60,6 +60,9 @@ class TrainConfig:
     split_seed: int = 0
     cache_dir: str | None = None
     data_fraction: float = 1.0
+    # training-time visual jitter (data.dataset.VisualAugment fields; {} or true: its defaults;
+    # None or false: off). Never applied to validation or test windows.
+    augment: dict[str, float] | None = None
     # optimisation
     epochs: int = 30
     batch_size: int | None = None  # (8)
@@ -105,6 +108,29 @@ class TrainConfig:
             self.test_objects = list(value)
         if not isinstance(self.amp, bool):
             raise ConfigError(f"amp: expected true or false, got {self.amp!r}")
+        if isinstance(self.augment, bool):
+            self.augment = {} if self.augment else None
+        if self.augment is not None:
+            if not isinstance(self.augment, dict):
+                raise ConfigError(f"augment: expected a mapping of VisualAugment fields, true/false or null, "
+                                  f"got {self.augment!r}")
+            self.augment = dict(self.augment)
+            self.visual_augment()
+
+    def visual_augment(self):
+        """The :class:`~graspstate.data.dataset.VisualAugment` of ``augment`` (None when off)."""
+        if self.augment is None:
+            return None
+        from graspstate.data.dataset import VisualAugment
+
+        valid = [f.name for f in fields(VisualAugment)]
+        unknown = [k for k in self.augment if k not in valid]
+        if unknown:
+            raise ConfigError(f"augment: unknown key(s) {unknown}; valid keys: {', '.join(valid)}")
+        try:
+            return VisualAugment(**self.augment)
+        except ValueError as err:
+            raise ConfigError(f"augment: {err}") from None
 
     def _check_int(self, name: str, minimum: int) -> None:
         value = getattr(self, name)

@@ -15,7 +15,7 @@ import math
 import queue
 import threading
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
@@ -256,6 +256,12 @@ class Trainer:
         self.progress = progress and self.ctx.is_main
         self.amp = config.amp and self.device.type == "cuda"
         check_run_data(data)
+        augment = config.visual_augment()
+        if augment is not None:  # the training split only: validation and test stay as recorded
+            from graspstate.data.dataset import AugmentedWindows
+
+            self.data = data = replace(data, train=AugmentedWindows(data.train, augment, config.seed,
+                                                                   dataset_labels(data.train)))
         seed_everything(config.seed)
         self.model = model_factory(config)
         if config.init == "xavier":
@@ -317,11 +323,15 @@ class Trainer:
         sampler = DistributedSampler(self.data.train, num_replicas=self.ctx.world_size, rank=self.ctx.rank,
                                      shuffle=True, seed=cfg.seed, drop_last=False)
         sampler.set_epoch(epoch)
+        if hasattr(self.data.train, "set_epoch"):  # augmentation draws per (seed, epoch, window)
+            self.data.train.set_epoch(epoch)
         loader = make_train_loader(self.data.train, cfg.batch_size, SkipSampler(list(sampler), st.step * cfg.batch_size),
                                    cfg.num_workers, self.device, cfg.seed + epoch)
         total = math.ceil(len(sampler) / cfg.batch_size)
         self.net.train()
-        batches = Prefetcher(loader) if cfg.num_workers == 0 else loader
+        # Prefetch only beside a GPU: on a CPU the prefetch thread competes with the model for the
+        # same cores (measured by benchmarks/bench_training.py: ~1/3 fewer samples/s on 2 cores).
+        batches = Prefetcher(loader) if cfg.num_workers == 0 and self.device.type == "cuda" else loader
         bar = tqdm(batches, desc=f"epoch {epoch + 1}", total=total, initial=st.step, leave=False,
                    disable=not self.progress)
         for batch in bar:
