@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from graspstate.data import layout
-from graspstate.data.dataset import GSAWindowDataset, build_datasets
+from graspstate.data.dataset import AugmentedWindows, GSAWindowDataset, VisualAugment, build_datasets
 from graspstate.data.layout import DataFormatError, read_case
 from graspstate.data.normalize import ChannelStats
 from graspstate.data.sources import resize_frame
@@ -213,3 +213,36 @@ def test_empty_object_list_gives_empty_dataset(tiny):
         ds.compute_stats()
     with pytest.raises(ValueError, match="image_size"):
         GSAWindowDataset(tiny, [], WindowSpec(5, 1), 0)
+
+
+def test_visual_augment_is_one_draw_per_window_and_leaves_tactile_alone(tiny):
+    ds = GSAWindowDataset(tiny, ["appbox"], WindowSpec(5, 1), image_size=24)
+    aug = AugmentedWindows(ds, VisualAugment(shift=0.0, channel_shuffle=0.0), seed=3, labels=ds.labels)
+    visual, tactile, label = ds[4]
+    jittered, tactile_out, label_out = aug[4]
+    assert torch.equal(tactile_out, tactile) and label_out == label
+    assert not torch.allclose(jittered, visual)
+    # colour jitter: one gain and offset per channel, the same for every frame of the window
+    for c in range(3):
+        x, y = visual[c].flatten().double(), jittered[c].flatten().double()
+        gain = torch.cov(torch.stack([x, y]))[0, 1] / x.var()
+        np.testing.assert_allclose(y.numpy(), (gain * x + (y.mean() - gain * x.mean())).numpy(), atol=1e-5)
+    # a shift moves every frame by the same pixels, so the motion between frames is kept
+    still = torch.rand(3, 1, 24, 24).expand(3, 5, 24, 24).contiguous()
+    moved = VisualAugment(shift=0.2).apply(still, np.random.default_rng(7))
+    assert all(torch.equal(moved[:, k], moved[:, 0]) for k in range(5))
+    assert not torch.equal(moved, still)
+
+
+def test_visual_augment_is_seeded_per_epoch_and_validated(tiny):
+    ds = GSAWindowDataset(tiny, ["appbox"], WindowSpec(5, 1), image_size=24)
+    aug = AugmentedWindows(ds, VisualAugment(), seed=3, labels=ds.labels)
+    first = aug[2][0]
+    assert torch.equal(aug[2][0], first)  # the same (seed, epoch, window): the same draw
+    aug.set_epoch(1)
+    assert not torch.equal(aug[2][0], first)
+    assert len(aug) == len(ds) and aug.labels.tolist() == ds.labels.tolist()
+    with pytest.raises(ValueError, match="VisualAugment.shift"):
+        VisualAugment(shift=1.5)
+    with pytest.raises(ValueError, match="labels"):
+        AugmentedWindows(ds, VisualAugment(), seed=0, labels=ds.labels[:3])

@@ -22,8 +22,11 @@ def test_no_reading_before_contact(cube):
                 before.append(tick)
         assert touched_at is not None, "the pad never touched the object while closing"
         assert len(before) >= 3 and before[0].state.phase == 0
+        idle = [session.pad.sensor.idle((ms - TrialConfig().time_base_ms) / 1000.0)
+                for t in before for ms in t.tactile_times_ms]
         readings = np.concatenate([t.tactile for t in before if len(t.tactile)])
-        assert np.abs(readings).max() < NOISE_BOUND_N
+        # no load: only the sensor's own offset, drift and noise (dead/stuck channels as they are)
+        assert len(readings) == len(idle) and np.abs(readings - np.stack(idle)).max() < NOISE_BOUND_N
         assert not any(t.state.in_contact for t in before)
         for _ in range(3):
             tick = session.step_camera_tick()

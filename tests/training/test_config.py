@@ -47,6 +47,9 @@ def test_unknown_key_names_the_key_and_the_valid_ones(tmp_path):
     ("preset", "fast", "preset: unknown preset 'fast'"),
     ("test_objects", "cesbon", "test_objects: expected a list"),
     ("amp", "yes", "amp: expected true or false"),
+    ("augment", "on", "augment: expected a mapping"),
+    ("augment", {"hue": 0.1}, r"augment: unknown key\(s\) \['hue'\]; valid keys: brightness"),
+    ("augment", {"shift": 2}, "augment: VisualAugment.shift: expected a number in"),
 ])
 def test_bad_values_fail_on_construction(field, value, expected):
     with pytest.raises(ConfigError, match=expected):
@@ -65,3 +68,9 @@ def test_yaml_round_trip(tmp_path):
     path = tmp_path / "c.yaml"
     path.write_text(cfg.to_yaml())
     assert TrainConfig.from_yaml(path) == cfg
+
+
+def test_augment_accepts_true_false_and_fields():
+    assert TrainConfig(augment=True).augment == {} and TrainConfig(augment=True).visual_augment() is not None
+    assert TrainConfig(augment=False).augment is None and TrainConfig().visual_augment() is None
+    assert TrainConfig(augment={"shift": 0.0}).visual_augment().shift == 0.0

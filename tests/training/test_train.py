@@ -119,3 +119,24 @@ def test_data_fraction_keeps_every_class(tiny_config):
     assert len(small.train) < len(full.train)
     assert set(loop.dataset_labels(small.train).tolist()) == {0, 1, 2}
     assert np.isclose(len(small.test), sum(np.ceil(0.1 * np.bincount(loop.dataset_labels(full.test)))))
+
+
+def test_augment_applies_to_training_windows_only(tiny_config, tmp_path, monkeypatch):
+    from graspstate.data.dataset import AugmentedWindows
+
+    seen = {}
+    original = loop.Trainer._final_test
+
+    def record(self):
+        seen.update(train=self.data.train, val=self.data.val, test=self.data.test, epoch=self.data.train.epoch)
+        return original(self)
+
+    monkeypatch.setattr(loop.Trainer, "_final_test", record)
+    result = train(tiny_config.replace(augment={"shift": 0.1}), tmp_path / "run", progress=False)
+    assert isinstance(seen["train"], AugmentedWindows) and seen["epoch"] == 1  # re-drawn each epoch
+    assert not isinstance(seen["val"], AugmentedWindows) and not isinstance(seen["test"], AugmentedWindows)
+    # evaluation is never augmented: scoring the best model again gives the recorded test metrics
+    from graspstate.training.evaluate import evaluate_run
+
+    again = evaluate_run(tmp_path / "run", split="test", progress=False)
+    assert again["metrics"]["f1"] == pytest.approx(result.test.f1)
