@@ -61,6 +61,10 @@ def test_dataset_cache_key(demo):
     assert cached and (root / "tofu_box").is_dir()
     other = DemoConfig(**{**config.__dict__, "trials_per_object": 4})
     assert other.data_key(objects, held) != config.data_key(objects, held)  # another scale, another folder
+    # the whole trial config is in the key: another sensor model (or new defaults) never reuses a dataset
+    noisier = DemoConfig(**{**config.__dict__, "trial": {**config.trial, "tactile_noise_n": 0.1}})
+    assert noisier.data_key(objects, held) != config.data_key(objects, held)
+    assert config.data_key(objects, held)["trial"]["tactile_saturation_n"] == config.trial_config().tactile_saturation_n
 
 
 def test_control_cli_on_the_demo_run(demo, tmp_path, capsys):
@@ -94,3 +98,6 @@ def test_demo_config_validation_and_yaml(tmp_path):
         DemoConfig(trial={"lift": 3})
     with pytest.raises(ValueError, match="val_objects"):
         DemoConfig(train_objects=2, val_objects=2)
+    with pytest.raises(ValueError, match="augment: unknown key"):
+        DemoConfig(augment={"hue": 0.2})
+    assert DemoConfig().augment is True

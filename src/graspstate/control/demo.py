@@ -42,7 +42,9 @@ class DemoConfig:
     data_cache: str | None = None  # default: <out>/data
     # data
     held_out: tuple[str, ...] | None = None  # None: the catalogue's default held-out objects
-    train_objects: int = 7  # catalogue objects (in order) used for training + validation
+    # catalogue objects (in order) used for training + validation: all 13 besides the held-out ones;
+    # with 7 (boxes and cylinders only) the visual model did not generalise to the unseen objects
+    train_objects: int = 13
     val_objects: int = 2
     trials_per_object: int = 12
     image_size: int = 48
@@ -92,7 +94,10 @@ class DemoConfig:
             raise ValueError(f"DemoConfig.lr must be > 0, got {self.lr!r}")
         if not 0 < self.data_fraction <= 1:
             raise ValueError(f"DemoConfig.data_fraction must be in (0, 1], got {self.data_fraction!r}")
-        self.trial_config()  # unknown or bad trial / control overrides fail here, before any work
+        self.trial_config()  # unknown or bad trial / control / augment settings fail here, before any work
+        from graspstate.training.config import TrainConfig
+
+        TrainConfig(augment=self.augment)
         self.experiment_config()
 
     @classmethod

@@ -176,10 +176,10 @@ class VisualAugment:
     untouched) and the label stay consistent. Applied only to the training split.
     """
 
-    brightness: float = 0.3
-    contrast: float = 0.3
-    channel_shuffle: float = 0.5
-    shift: float = 0.08
+    brightness: float = 0.6
+    contrast: float = 0.5
+    channel_shuffle: float = 0.8
+    shift: float = 0.1
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -189,25 +189,28 @@ class VisualAugment:
 
     def apply(self, visual: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
         """``visual`` [3, m, H, W] (normalised) -> the jittered window (a new tensor)."""
-        channels = visual.shape[0]
-        gain = torch.from_numpy(rng.uniform(1 - self.contrast, 1 + self.contrast, channels).astype(np.float32))
-        offset = torch.from_numpy(rng.uniform(-self.brightness, self.brightness, channels).astype(np.float32))
-        out = visual * gain[:, None, None, None] + offset[:, None, None, None]
+        x = visual.numpy()
+        channels = x.shape[0]
+        gain = rng.uniform(1 - self.contrast, 1 + self.contrast, channels).astype(np.float32)
+        offset = rng.uniform(-self.brightness, self.brightness, channels).astype(np.float32)
+        out = x * gain[:, None, None, None] + offset[:, None, None, None]
         if rng.random() < self.channel_shuffle:
-            out = out[torch.from_numpy(rng.permutation(channels))]
-        max_shift = int(round(self.shift * visual.shape[-1]))
+            out = out[rng.permutation(channels)]
+        max_shift = int(round(self.shift * x.shape[-1]))
         if max_shift > 0:
             dy, dx = (int(v) for v in rng.integers(-max_shift, max_shift + 1, 2))
             out = _shift_frames(out, dy, dx)
-        return out.contiguous()
+        return torch.from_numpy(np.ascontiguousarray(out))
 
 
-def _shift_frames(x: torch.Tensor, dy: int, dx: int) -> torch.Tensor:
-    """Shift [..., H, W] by (dy, dx) pixels, repeating the edge pixels into the gap."""
+def _shift_frames(x: np.ndarray, dy: int, dx: int) -> np.ndarray:
+    """Shift [..., H, W] by (dy, dx) pixels (content moves down/right for positive values),
+    repeating the edge pixels into the gap."""
     h, w = x.shape[-2:]
-    rows = torch.clamp(torch.arange(h) - dy, 0, h - 1)
-    cols = torch.clamp(torch.arange(w) - dx, 0, w - 1)
-    return x[..., rows[:, None], cols[None, :]]
+    pad = [(0, 0)] * (x.ndim - 2) + [(max(dy, 0), max(-dy, 0)), (max(dx, 0), max(-dx, 0))]
+    padded = np.pad(x, pad, mode="edge")
+    top, left = max(-dy, 0), max(-dx, 0)
+    return padded[..., top:top + h, left:left + w]
 
 
 class AugmentedWindows(Dataset):

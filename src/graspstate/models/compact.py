@@ -44,6 +44,7 @@ class CompactC3DConfig(ModelConfig):
     width: int = 16
     dropout: float = 0.2
     modality_dropout: float = 0.3
+
     min_image_size = 16
 
     def __post_init__(self) -> None:
