@@ -53,6 +53,13 @@ def test_a_second_run_reuses_the_dataset_and_the_trained_runs(demo, capsys):
     assert "dataset reused from cache" in report.read_text()
 
 
+def test_demo_trains_with_augmentation_and_its_model_options(demo):
+    config, _ = demo
+    for run in Path(config.out, "runs").iterdir():
+        saved = yaml.safe_load((run / "config.yaml").read_text())
+        assert saved["augment"] == {} and saved["model_config"]["modality_dropout"] == 0.4, run.name
+
+
 def test_dataset_cache_key(demo):
     config, _ = demo
     objects, held = choose_objects(config)
@@ -101,3 +108,5 @@ def test_demo_config_validation_and_yaml(tmp_path):
     with pytest.raises(ValueError, match="augment: unknown key"):
         DemoConfig(augment={"hue": 0.2})
     assert DemoConfig().augment is True
+    with pytest.raises(ValueError, match="model_options"):
+        DemoConfig(model_options={"width": 4})

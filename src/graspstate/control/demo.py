@@ -53,6 +53,9 @@ class DemoConfig:
     # training
     model: str = "compact_c3d"
     model_width: int = 8
+    # further model options (``model_config`` of the run); a stronger modality dropout than the
+    # compact model's 0.3 made the fused model beat both single modalities on unseen objects
+    model_options: dict[str, Any] = field(default_factory=lambda: {"modality_dropout": 0.4})
     modalities: tuple[str, ...] = MODALITIES
     epochs: int = 6
     patience: int = 3
@@ -88,6 +91,9 @@ class DemoConfig:
         if self.closed_loop_model != "best-val" and self.closed_loop_model not in self.modalities:
             raise ValueError(f"DemoConfig.closed_loop_model must be 'best-val' or one of the trained modalities "
                              f"{list(self.modalities)}, got {self.closed_loop_model!r}")
+        if not isinstance(self.model_options, dict) or {"width", "modality"} & set(self.model_options):
+            raise ValueError("DemoConfig.model_options: expected a mapping of model options other than width and "
+                             f"modality (set model_width / modalities), got {self.model_options!r}")
         if self.held_out is not None:
             object.__setattr__(self, "held_out", tuple(self.held_out))
         if not (isinstance(self.lr, (int, float)) and self.lr > 0):
@@ -194,7 +200,8 @@ def train_variant(config: DemoConfig, data: Path, held: list[str], modality: str
     from graspstate.training.evaluate import evaluate_run
 
     tc = TrainConfig.from_dict({
-        "model": config.model, "model_config": {"width": config.model_width, "modality": modality},
+        "model": config.model,
+        "model_config": {**config.model_options, "width": config.model_width, "modality": modality},
         "data": str(data), "image_size": config.image_size, "test_objects": list(held),
         "val_count": config.val_objects, "split_seed": config.seed, "epochs": config.epochs,
         "patience": config.patience, "batch_size": config.batch_size, "lr": config.lr, "seed": config.seed,

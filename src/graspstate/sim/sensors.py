@@ -55,7 +55,7 @@ class TactileSensorModel:
     gain_spread: float = 0.25
     drift_n_per_s: float = 0.03
     crosstalk: float = 0.06
-    saturation_n: float = 2.0
+    saturation_n: float = 1.5
     shear_saturation_n: float = 0.6
     dead_channel_prob: float = 0.02
     stuck_channel_prob: float = 0.01
