@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 import warnings
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
 
@@ -19,6 +19,7 @@ import torch
 from torch.utils.data import Dataset
 from tqdm import tqdm
 
+from graspstate.checks import check_number_fields
 from graspstate.data.cache import open_cached
 from graspstate.data.layout import DataFormatError, list_cases
 from graspstate.data.normalize import ChannelStats, compute_stats
@@ -182,10 +183,7 @@ class VisualAugment:
     shift: float = 0.1
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
-                raise ValueError(f"VisualAugment.{f.name}: expected a number in [0, 1], got {value!r}")
+        check_number_fields(self, low=0.0, high=1.0)
 
     def apply(self, visual: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
         """``visual`` [3, m, H, W] (normalised) -> the jittered window (a new tensor)."""

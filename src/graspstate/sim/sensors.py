@@ -28,6 +28,7 @@ from dataclasses import dataclass, fields
 import mujoco
 import numpy as np
 
+from graspstate.checks import check_number_fields
 from graspstate.sim.scene import PAD_HALF_MM
 
 TACTILE_NORMAL_FULL_SCALE_N = 6.0
@@ -61,10 +62,7 @@ class TactileSensorModel:
     stuck_channel_prob: float = 0.01
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
-                raise ValueError(f"TactileSensorModel.{f.name}={value!r}: expected a finite number >= 0")
+        check_number_fields(self, low=0.0)
         for name in ("gain_spread", "dead_channel_prob", "stuck_channel_prob"):
             if getattr(self, name) >= 1:
                 raise ValueError(f"TactileSensorModel.{name}={getattr(self, name)!r}: expected a number below 1")
