@@ -58,6 +58,17 @@ def test_demo_trains_with_augmentation_and_its_model_options(demo):
     for run in Path(config.out, "runs").iterdir():
         saved = yaml.safe_load((run / "config.yaml").read_text())
         assert saved["augment"] == {} and saved["model_config"]["modality_dropout"] == 0.4, run.name
+        assert saved["start_offset"] == 14, run.name  # lift starts at 0.45 s: camera frame 13.5 -> 14
+
+
+def test_window_start_offset_is_the_first_lift_frame_unless_given():
+    assert DemoConfig().window_start_offset() == 14
+    assert DemoConfig(trial={"lift_start_s": 0.5}).window_start_offset() == 15  # exactly on frame 15
+    assert DemoConfig(trial={"lift_start_s": 0.5, "camera_hz": 20.0}).window_start_offset() == 10
+    assert DemoConfig(start_offset=0).window_start_offset() == 0
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="start_offset must be an integer >= 0 or None"):
+            DemoConfig(start_offset=bad)
 
 
 def test_dataset_cache_key(demo):
@@ -72,6 +83,11 @@ def test_dataset_cache_key(demo):
     noisier = DemoConfig(**{**config.__dict__, "trial": {**config.trial, "tactile_noise_n": 0.1}})
     assert noisier.data_key(objects, held) != config.data_key(objects, held)
     assert config.data_key(objects, held)["trial"]["tactile_saturation_n"] == config.trial_config().tactile_saturation_n
+    # the demo's appearance randomisation is on under the test's own trial overrides
+    assert config.data_key(objects, held)["trial"]["random_colours"] == 1.0
+    plain = DemoConfig(**{**config.__dict__, "trial": {**config.trial, "random_colours": 0.0}})
+    assert plain.trial_config().random_colours == 0.0 and plain.trial_config().size_jitter == 0.1
+    assert plain.data_key(objects, held) != config.data_key(objects, held)
 
 
 def test_control_cli_on_the_demo_run(demo, tmp_path, capsys):

@@ -136,3 +136,33 @@ def test_trial_config_yaml_and_validation(tmp_path):
         TrialConfig(close_start_s=0.5, lift_start_s=0.4)
     with pytest.raises(ValueError, match="camera_hz"):
         TrialConfig(camera_hz=0)
+
+
+def test_appearance_randomisation_changes_the_look_not_the_physics_draws(cube):
+    from graspstate.sim.scene import SceneVariation, build_mjcf
+
+    plain = SceneVariation.draw(np.random.default_rng(7))
+    again = np.random.default_rng(7)
+    varied = SceneVariation.draw(again, random_colours=1.0, size_jitter=0.2)
+    # the physics draws come first and are the same; with both options off nothing more is drawn
+    assert (varied.offset_mm, varied.friction_scale, varied.young_scale) == (
+        plain.offset_mm, plain.friction_scale, plain.young_scale)
+    assert plain.colours is None and plain.depth_height_scale == (1.0, 1.0)
+    assert varied.colours is not None and varied.depth_height_scale != (1.0, 1.0)
+    assert all(0.8 <= k <= 1.2 for k in varied.depth_height_scale)
+    light, dark = sorted(varied.colours, key=sum, reverse=True)
+    assert max(light) >= 0.8 and max(dark) <= 0.55  # one light and one dark square: the checker stays visible
+    xml = build_mjcf(cube, varied)
+    assert "rgb1=\"%.6g" % varied.colours[0][0] in xml and "0.9 0.3 0.1" not in xml
+    # whole trials: random colours change the pixels, the same seed still gives the same trial
+    cfg = TrialConfig(random_colours=1.0, size_jitter=0.1)
+    a = run_trial(cube, 30.0, 12.0, seed=5, image_size=24, config=cfg)
+    b = run_trial(cube, 30.0, 12.0, seed=5, image_size=24, config=cfg)
+    base = run_trial(cube, 30.0, 12.0, seed=5, image_size=24)
+    np.testing.assert_array_equal(a.recording.visual, b.recording.visual)
+    assert np.abs(a.recording.visual[0].astype(int) - base.recording.visual[0].astype(int)).mean() > 5
+    assert a.label == base.label  # a 10 % change of depth and height does not change this grasp's outcome
+    with pytest.raises(ValueError, match="random_colours"):
+        TrialConfig(random_colours=1.5)
+    with pytest.raises(ValueError, match="size_jitter"):
+        TrialConfig(size_jitter=0.6)

@@ -48,6 +48,9 @@ def test_unknown_key_names_the_key_and_the_valid_ones(tmp_path):
     ("test_objects", "cesbon", "test_objects: expected a list"),
     ("amp", "yes", "amp: expected true or false"),
     ("augment", "on", "augment: expected a mapping"),
+    ("start_offset", -1, "start_offset: expected an integer >= 0 or a mapping"),
+    ("start_offset", {"cesbon": 1.5}, "start_offset: expected an integer >= 0 or a mapping"),
+    ("start_offset", True, "start_offset: expected an integer >= 0"),
     ("augment", {"hue": 0.1}, r"augment: unknown key\(s\) \['hue'\]; valid keys: brightness"),
     ("augment", {"shift": 2}, "augment: VisualAugment.shift: expected a number in"),
 ])

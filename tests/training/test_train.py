@@ -121,6 +121,25 @@ def test_data_fraction_keeps_every_class(tiny_config):
     assert np.isclose(len(small.test), sum(np.ceil(0.1 * np.bincount(loop.dataset_labels(full.test)))))
 
 
+def test_start_offset_skips_frames_of_every_case_or_of_named_objects(tiny_config):
+    from graspstate.training.data_setup import build_run_data
+
+    def windows_per_case(data):  # {(split, case key): windows}, every split
+        out = {}
+        for name in ("train", "val", "test"):
+            ds = getattr(data, name)
+            for k, source in enumerate(ds.sources):
+                out[name, source.ref.key, source.ref.object] = int((ds.window_case == k).sum())
+        return out
+
+    full = windows_per_case(build_run_data(tiny_config, progress=False))
+    skipped = windows_per_case(build_run_data(tiny_config.replace(start_offset=2), progress=False))
+    assert skipped == {k: v - 2 for k, v in full.items()}  # evaluation splits too, not only training
+    one = sorted({k[2] for k in full})[0]
+    named = windows_per_case(build_run_data(tiny_config.replace(start_offset={one: 3}), progress=False))
+    assert named == {k: v - (3 if k[2] == one else 0) for k, v in full.items()}
+
+
 def test_augment_applies_to_training_windows_only(tiny_config, tmp_path, monkeypatch):
     from graspstate.data.dataset import AugmentedWindows
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -31,6 +32,11 @@ from graspstate.control.experiments import DEFAULT_CONTROLLERS, STARTS, Experime
 from graspstate.control.policies import list_controllers
 
 MODALITIES = ("fusion", "visual", "tactile")
+# TrialConfig settings of the demo's simulated trials (``DemoConfig.trial`` overrides them): random
+# checker colours on every trial and +-10 % depth/height, so the visual model cannot tell the 13
+# training objects apart by their look and has to read squeeze and slip (held-out visual-only F1
+# 42-68 % -> 51-55 %, fusion above both single modalities on each of seeds 0-2; docs/control.md)
+DEMO_TRIAL = {"random_colours": 1.0, "size_jitter": 0.1}
 DATA_STAMP = "demo_data.json"
 
 
@@ -46,10 +52,10 @@ class DemoConfig:
     # with 7 (boxes and cylinders only) the visual model did not generalise to the unseen objects
     train_objects: int = 13
     val_objects: int = 2
-    trials_per_object: int = 12
+    trials_per_object: int = 24
     image_size: int = 48
     workers: int = 2
-    trial: dict[str, float] = field(default_factory=dict)  # sim.trial.TrialConfig overrides
+    trial: dict[str, float] = field(default_factory=dict)  # sim.trial.TrialConfig fields over DEMO_TRIAL
     # training
     model: str = "compact_c3d"
     model_width: int = 8
@@ -62,6 +68,11 @@ class DemoConfig:
     batch_size: int = 32
     lr: float = 1e-3
     data_fraction: float = 0.5  # windows overlap (step 1): half of them per epoch loses little
+    # visual frames skipped at the start of every case (training and evaluation). None: the first
+    # camera frame of the lift. Before the lift nothing can slip, so those windows of a "sliding"
+    # case look like any other grasp; training on them taught the visual branch noise (held-out F1
+    # of fusion / visual / tactile 82 / 39 / 74 with 0 vs 90 / 58 / 82 from the lift, seed 0)
+    start_offset: int | None = None
     # training-time visual jitter (TrainConfig.augment: VisualAugment fields, true = its defaults,
     # false = off); without it the visual model keys on the training objects' colours
     augment: bool | dict[str, float] = True
@@ -98,6 +109,9 @@ class DemoConfig:
             object.__setattr__(self, "held_out", tuple(self.held_out))
         if not (isinstance(self.lr, (int, float)) and self.lr > 0):
             raise ValueError(f"DemoConfig.lr must be > 0, got {self.lr!r}")
+        if self.start_offset is not None and (isinstance(self.start_offset, bool) or not isinstance(self.start_offset, int)
+                                              or self.start_offset < 0):
+            raise ValueError(f"DemoConfig.start_offset must be an integer >= 0 or None, got {self.start_offset!r}")
         if not 0 < self.data_fraction <= 1:
             raise ValueError(f"DemoConfig.data_fraction must be in (0, 1], got {self.data_fraction!r}")
         self.trial_config()  # unknown or bad trial / control / augment settings fail here, before any work
@@ -132,7 +146,14 @@ class DemoConfig:
         unknown = sorted(set(self.trial) - known)
         if unknown:
             raise ValueError(f"DemoConfig.trial: unknown TrialConfig field(s) {unknown}; valid: {sorted(known)}")
-        return TrialConfig(**self.trial)
+        return TrialConfig(**{**DEMO_TRIAL, **self.trial})
+
+    def window_start_offset(self) -> int:
+        """``start_offset``, or the index of the first camera frame at or after the lift start."""
+        if self.start_offset is not None:
+            return self.start_offset
+        trial = self.trial_config()
+        return math.ceil(trial.lift_start_s * trial.camera_hz - 1e-9)
 
     def experiment_config(self) -> ExperimentConfig:
         return ExperimentConfig.from_dict({"seed": self.seed, "camera_size": self.image_size, **self.control})
@@ -206,6 +227,7 @@ def train_variant(config: DemoConfig, data: Path, held: list[str], modality: str
         "val_count": config.val_objects, "split_seed": config.seed, "epochs": config.epochs,
         "patience": config.patience, "batch_size": config.batch_size, "lr": config.lr, "seed": config.seed,
         "device": "cpu", "amp": False, "data_fraction": config.data_fraction, "augment": config.augment,
+        "start_offset": config.window_start_offset(),
         "cache_dir": str(data.parent / f"{data.name}-cache"),
     }, source="demo")
     # one folder per training setting: a finished run is reused (resume returns at once), an

@@ -12,6 +12,7 @@ between the closing fingers, and frictionless contacts cost a third of the solve
 
 from __future__ import annotations
 
+import colorsys
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,10 +48,18 @@ class SceneVariation:
     mass_scale: float = 1.0
     young_scale: float = 1.0
     light_offset: tuple[float, float] = (0.0, 0.0)
+    # appearance randomisation (off by default): checker colours replacing the catalogue's, and a
+    # scale of the object's depth (y) and height (z); the grasp-axis width stays nominal, so the
+    # presets planned from it keep their meaning
+    colours: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+    depth_height_scale: tuple[float, float] = (1.0, 1.0)
 
     @classmethod
-    def draw(cls, rng: np.random.Generator) -> "SceneVariation":
-        return cls(
+    def draw(cls, rng: np.random.Generator, random_colours: float = 0.0, size_jitter: float = 0.0) -> "SceneVariation":
+        """One trial's variation. ``random_colours``: the chance of random checker colours;
+        ``size_jitter``: depth and height scaled by ``1 +- size_jitter``. With both 0 no further
+        numbers are drawn, so the physics draws (and the trials of a seed) do not change."""
+        base = dict(
             offset_mm=(float(rng.uniform(-2, 2)), float(rng.uniform(-3, 3))),
             yaw_deg=float(rng.uniform(-4, 4)),
             friction_scale=float(rng.uniform(0.92, 1.08)),
@@ -58,29 +67,47 @@ class SceneVariation:
             young_scale=float(rng.uniform(0.93, 1.07)),
             light_offset=(float(rng.uniform(-0.2, 0.2)), float(rng.uniform(-0.2, 0.2))),
         )
+        if random_colours > 0 and rng.random() < random_colours:
+            base["colours"] = random_checker_colours(rng)
+        if size_jitter > 0:
+            base["depth_height_scale"] = tuple(float(v) for v in rng.uniform(1 - size_jitter, 1 + size_jitter, 2))
+        return cls(**base)
+
+
+def random_checker_colours(rng: np.random.Generator) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """Two checker colours of unrelated hue, one light and one dark, so the squares (and so the
+    object's motion and squeeze) stay visible whatever the colours."""
+    hue = float(rng.random())
+    light = colorsys.hsv_to_rgb(hue, float(rng.uniform(0.2, 0.9)), float(rng.uniform(0.8, 1.0)))
+    dark = colorsys.hsv_to_rgb((hue + float(rng.uniform(0.25, 0.75))) % 1.0, float(rng.uniform(0.4, 1.0)),
+                               float(rng.uniform(0.2, 0.55)))
+    pair = (tuple(float(c) for c in light), tuple(float(c) for c in dark))
+    return pair if rng.random() < 0.5 else (pair[1], pair[0])
 
 
 def _fmt(*values: float) -> str:
     return " ".join(f"{v:.6g}" for v in values)
 
 
-def grasp_height_m(spec: ObjectSpec) -> float:
+def grasp_height_m(spec: ObjectSpec, height_scale: float = 1.0) -> float:
     """Height of the pad centres: the object's mid-height. (The trilinear flex can only taper
     linearly, so an off-centre grip tilts the squeezed faces and loads just one taxel row.)"""
-    return spec.size_mm[2] / 2000.0 + FLEX_RADIUS_MM / 1000.0
+    return spec.size_mm[2] * height_scale / 2000.0 + FLEX_RADIUS_MM / 1000.0
 
 
 def build_mjcf(spec: ObjectSpec, variation: SceneVariation = SceneVariation(), image_size: int = 112,
                start_gap_mm: float = MAX_WIDTH_MM) -> str:
     """The MJCF text of the rig holding ``spec``; the fingers start ``start_gap_mm`` apart."""
-    sx, sy, sz = (s / 1000.0 for s in spec.size_mm)
+    ky, kz = variation.depth_height_scale
+    sx, sy, sz = (s * k / 1000.0 for s, k in zip(spec.size_mm, (1.0, ky, kz)))
     counts = [max(4, int(round(s * 1000.0 / p)) + 1) for s, p in zip((sx, sy, sz), VERTEX_PITCH_MM)]
     spacing = [s / (c - 1) for s, c in zip((sx, sy, sz), counts)]
     r = FLEX_RADIUS_MM / 1000.0
     oz = sz / 2.0 + r + 0.0005
     ox, oy = (v / 1000.0 for v in variation.offset_mm)
     pt, pw, ph = (v / 1000.0 for v in PAD_HALF_MM)
-    zc = grasp_height_m(spec)
+    zc = grasp_height_m(spec, kz)
+    rgb1, rgb2 = variation.colours or (spec.rgb1, spec.rgb2)
     open_half = MAX_WIDTH_MM / 2000.0
     q0 = (MAX_WIDTH_MM - float(np.clip(start_gap_mm, MIN_WIDTH_MM, MAX_WIDTH_MM))) / 2000.0
     young = spec.young_pa * variation.young_scale
@@ -97,7 +124,7 @@ def build_mjcf(spec: ObjectSpec, variation: SceneVariation = SceneVariation(), i
     <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5"/>
   </visual>
   <asset>
-    <texture name="obj_tex" type="2d" builtin="checker" rgb1="{_fmt(*spec.rgb1)}" rgb2="{_fmt(*spec.rgb2)}" width="64" height="64"/>
+    <texture name="obj_tex" type="2d" builtin="checker" rgb1="{_fmt(*rgb1)}" rgb2="{_fmt(*rgb2)}" width="64" height="64"/>
     <material name="obj_mat" texture="obj_tex" texrepeat="3 3"/>
     <texture name="table_tex" type="2d" builtin="flat" rgb1="0.55 0.5 0.45" width="8" height="8"/>
     <material name="table_mat" texture="table_tex"/>
@@ -149,6 +176,6 @@ def joint_to_width(q_left: float, q_right: float) -> float:
 
 
 __all__ = [
-    "MIN_WIDTH_MM", "MAX_WIDTH_MM", "MIN_FORCE_N", "MAX_FORCE_N", "PAD_HALF_MM", "SceneVariation",
+    "MIN_WIDTH_MM", "MAX_WIDTH_MM", "MIN_FORCE_N", "MAX_FORCE_N", "PAD_HALF_MM", "SceneVariation", "random_checker_colours",
     "build_mjcf", "clamp_command", "width_to_joint", "joint_to_width", "grasp_height_m",
 ]

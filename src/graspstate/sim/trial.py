@@ -53,6 +53,10 @@ class TrialConfig:
     tactile_hz: float = 60.0
     slip_threshold_mm: float = 3.0  # relative slip that makes a trial "sliding" (15 % of the lift)
     slip_speed_threshold_mm_s: float = 4.0  # instantaneous slip speed that makes a frame "sliding"
+    # appearance randomisation per trial (scene.SceneVariation): the chance of random checker
+    # colours instead of the catalogue's, and the +- relative jitter of the object's depth/height
+    random_colours: float = 0.0
+    size_jitter: float = 0.0
     # the taxel pad's sensor model (sensors.TactileSensorModel, same names without "tactile_")
     tactile_noise_n: float = _SENSOR.noise_n  # white noise per reading, taxel and axis
     tactile_offset_n: float = _SENSOR.offset_n  # per-taxel baseline offset (std)
@@ -75,6 +79,8 @@ class TrialConfig:
                 raise ValueError(f"TrialConfig.{name} must be > 0")
         if self.lift_start_s <= self.close_start_s:
             raise ValueError("TrialConfig.lift_start_s must come after close_start_s")
+        if self.random_colours > 1 or self.size_jitter >= 0.5:
+            raise ValueError("TrialConfig.random_colours must be in [0, 1] and size_jitter in [0, 0.5)")
         if self.tactile_hz < self.camera_hz:
             raise ValueError("TrialConfig.tactile_hz must be >= camera_hz")
         try:
@@ -187,7 +193,7 @@ class GraspSession:
                  image_size: int = 112, config: TrialConfig = TrialConfig(), render: bool = True):
         self.spec, self.config, self.seed = spec, config, int(seed)
         rng = np.random.default_rng(self.seed)
-        self.variation = SceneVariation.draw(rng)
+        self.variation = SceneVariation.draw(rng, config.random_colours, config.size_jitter)
         self._start_gap = min(MAX_WIDTH_MM, spec.width_mm + config.approach_margin_mm)
         self.model = mujoco.MjModel.from_xml_string(
             build_mjcf(spec, self.variation, image_size, start_gap_mm=self._start_gap))

@@ -53,6 +53,9 @@ class TrainConfig:
     length: int | None = None  # None: the preset's value (5)
     interval: int | None = None  # (1)
     image_size: int | None = None  # (112)
+    # visual frames skipped at the start of every case (int, or {object: frames}; missing objects 0):
+    # the reference's per-object offsets skip the approach; simulated data can skip to the lift
+    start_offset: int | dict[str, int] = 0
     # split: test objects held out; validation drawn from the training objects
     test_objects: list[str] | None = None
     test_count: int = 3
@@ -91,6 +94,7 @@ class TrainConfig:
             self._check_int(name, minimum=1)
         for name in ("patience", "num_workers", "checkpoint_every_steps", "seed", "split_seed", "val_count"):
             self._check_int(name, minimum=0)
+        self._check_start_offset()
         if not (isinstance(self.lr, (int, float)) and self.lr > 0):
             raise ConfigError(f"lr: expected a positive number, got {self.lr!r}")
         self.lr = float(self.lr)
@@ -131,6 +135,16 @@ class TrainConfig:
             return VisualAugment(**self.augment)
         except ValueError as err:
             raise ConfigError(f"augment: {err}") from None
+
+    def _check_start_offset(self) -> None:
+        value = self.start_offset
+        values = value.values() if isinstance(value, dict) else [value]
+        if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in values) or (
+                isinstance(value, dict) and not all(isinstance(k, str) for k in value)):
+            raise ConfigError(f"start_offset: expected an integer >= 0 or a mapping of object name to one, "
+                              f"got {value!r}")
+        if isinstance(value, dict):
+            self.start_offset = dict(value)
 
     def _check_int(self, name: str, minimum: int) -> None:
         value = getattr(self, name)

@@ -79,6 +79,7 @@ def build_run_data(config: TrainConfig, run_dir: Path | str | None = None, progr
         except ValueError as err:
             raise DatasetError(f"{root}: {err}") from None
     train, val, test, stats = build_datasets(root, split, WindowSpec(config.length, config.interval),
-                                             config.image_size, config.cache_dir, stats=stats, progress=progress)
+                                             config.image_size, config.cache_dir, stats=stats, progress=progress,
+                                             start_offsets=config.start_offset)
     subsets = [stratified_fraction(ds, config.data_fraction, config.split_seed + i) for i, ds in enumerate((train, val, test))]
     return RunData(*subsets, split=split, stats=stats)
