@@ -1,4 +1,6 @@
+# Base TrainConfig of the sweeps on the demo's simulated data (README, "Main job").
 test_objects: [tofu_box, yogurt_cup, bath_sponge]
 val_count: 2
 batch_size: 8
 lr: 0.0001
+start_offset: 14  # windows from the lift's first camera frame (simulated trials: lift at 0.45 s, 30 Hz)
