@@ -35,7 +35,7 @@ MODALITIES = ("fusion", "visual", "tactile")
 # TrialConfig settings of the demo's simulated trials (``DemoConfig.trial`` overrides them): random
 # checker colours on every trial and +-10 % depth/height, so the visual model cannot tell the 13
 # training objects apart by their look and has to read squeeze and slip (held-out visual-only F1
-# 42-68 % -> 51-55 %, fusion above both single modalities on each of seeds 0-2; docs/control.md)
+# 42-68 % -> 51-55 % on seeds 0-2; fusion above both single modalities on 4 of seeds 0-4; docs/control.md)
 DEMO_TRIAL = {"random_colours": 1.0, "size_jitter": 0.1}
 DATA_STAMP = "demo_data.json"
 
