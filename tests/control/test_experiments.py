@@ -84,7 +84,7 @@ def test_closed_loop_applies_the_controller_at_every_assessed_tick(controller, w
     spec = load_catalogue().get("tofu_box")
     run = _run(state=2)  # always "excessive"
     threads_before = torch.get_num_threads()
-    config = ExperimentConfig(jpeg_quality=95)
+    config = ExperimentConfig(jpeg_quality=95, adjust_before_lift=True)
     trace = run_closed_loop(spec, run.assessor(), create_controller(controller), "excessive", config, SHORT)
     pred = np.asarray(trace.predicted)
     assessed = int((pred == 2).sum())
@@ -97,6 +97,20 @@ def test_closed_loop_applies_the_controller_at_every_assessed_tick(controller, w
     assert len(trace.true_state) == len(trace.time_s) == len(trace.gap_mm) == len(pred)
     assert {"label", "max_slip_mm", "final_deformation_mm", "damage_limit_mm"} <= set(trace.outcome)
     assert trace.lift_mm == SHORT.lift_mm and torch.get_num_threads() == threads_before  # restored
+
+
+def test_adjustment_can_wait_for_the_lift():
+    spec = load_catalogue().get("tofu_box")
+    run = _run(state=2)  # always "excessive"
+    config = ExperimentConfig()  # the default: adjust only once the lift has begun
+    trace = run_closed_loop(spec, run.assessor(), create_controller("paper-corrected"), "excessive", config, SHORT)
+    phase, width = np.asarray(trace.phase), np.asarray(trace.command_width_mm)
+    w0, _ = config.preset(spec, "excessive")
+    assert np.all(width[phase < 2] == w0) and (np.asarray(trace.predicted)[phase < 2] == 2).any()
+    acted = int(((np.asarray(trace.predicted) == 2) & (phase >= 2)).sum())  # predictions made during the lift
+    assert acted > 10 and width[-1] == pytest.approx(w0 + acted)
+    with pytest.raises(ValueError, match="adjust_before_lift"):
+        ExperimentConfig(adjust_before_lift="no")
 
 
 def test_compare_on_object_writes_plot_and_traces(tmp_path):

@@ -3,8 +3,8 @@
 One trial: the simulated gripper starts from a preset that slips (``sliding``: the paper's 5 N at a
 width just wider than the object, like its 66 mm on a bottle) or crushes (``excessive``: the paper's
 32 N with the width target twice the damage limit inside the object, like its 48 mm), lifts, and at
-every camera tick the streaming assessor judges the newest window and the controller adjusts the
-command. The same preset is also run without adjustment (``hold``), as the paper's dashed curves.
+every camera tick the streaming assessor judges the newest window and, once the lift has begun
+(``ExperimentConfig.adjust_before_lift``), the controller adjusts the command. The same preset is also run without adjustment (``hold``), as the paper's dashed curves.
 
 Live frames go through the dataset's JPEG encoding (quality 95, the layout's) before the assessor,
 so the model sees what it was trained on. Scores per trial:
@@ -58,6 +58,11 @@ class ExperimentConfig:
     jpeg_quality: int | None = 95  # None: feed raw frames (no JPEG round trip)
     force_quantum_n: float | None = None  # 2.0 = the older RG2's force steps
     threads: int | None = 1  # torch threads while the loop runs (one window per tick); None: leave as is
+    # act on the assessor only once the lift has begun (the paper adjusts while lifting, and the
+    # demo's models are trained on windows from the lift: before it they extrapolate), or from its
+    # first window (true). Demo, seed 0: success from the crushing start 67 % with every controller
+    # with the gate, 33-67 % without; from the sliding start 100 % either way
+    adjust_before_lift: bool = False
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -69,6 +74,8 @@ class ExperimentConfig:
         if self.jpeg_quality is not None and not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"ExperimentConfig.jpeg_quality must be 1-100 or None, got {self.jpeg_quality}")
         GripperLimits(force_quantum_n=self.force_quantum_n)  # validates the quantum
+        if not isinstance(self.adjust_before_lift, bool):
+            raise ValueError(f"ExperimentConfig.adjust_before_lift must be true or false, got {self.adjust_before_lift!r}")
         if self.threads is not None and self.threads < 1:
             raise ValueError(f"ExperimentConfig.threads must be >= 1 or None, got {self.threads}")
 
@@ -195,7 +202,8 @@ def run_closed_loop(spec, assessor: GraspStateAssessor, controller: Controller, 
                 assessor.push_tactile(_jpeg(frame, config.jpeg_quality), t)
             decision = assessor.push_visual(_jpeg(tick.frame, config.jpeg_quality), tick.time_ms)
             state = decision.state if decision is not None else None
-            command = controller.step(state)
+            acting = config.adjust_before_lift or tick.state.phase in LIFT_PHASES
+            command = controller.step(state if acting else None)
             session.command(command.width_mm, command.force_n)
             s = tick.state
             trace.time_s.append((tick.time_ms - session.config.time_base_ms) / 1000.0)
