@@ -4,3 +4,4 @@ val_count: 2
 batch_size: 8
 lr: 0.0001
 start_offset: 14  # windows from the lift's first camera frame (simulated trials: lift at 0.45 s, 30 Hz)
+augment: true  # training-time visual jitter: without it C3D-VTFN's fusion fell below tactile-only (68.5 vs 76.5)
