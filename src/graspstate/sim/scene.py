@@ -14,10 +14,14 @@ from __future__ import annotations
 
 import colorsys
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from graspstate.sim.objects import ObjectSpec
+
+if TYPE_CHECKING:
+    from graspstate.sim.camera import Look
 
 # The OnRobot RG2's range (DESIGN.md §5).
 MIN_WIDTH_MM, MAX_WIDTH_MM = 0.0, 110.0
@@ -95,9 +99,50 @@ def grasp_height_m(spec: ObjectSpec, height_scale: float = 1.0) -> float:
     return spec.size_mm[2] * height_scale / 2000.0 + FLEX_RADIUS_MM / 1000.0
 
 
+def _rg2_finger_visuals(side: str, sign: float, pt: float, pw: float, ph: float) -> str:
+    """Visual-only geoms (no contacts, no mass) of an OnRobot RG2-like finger around its pad: the
+    aluminium fingertip above the rubber pad and the two parallel link bars up towards the palm."""
+    tip_x = -sign * pt * 0.25  # the tip sits on the pad's outer side (sign: +1 right finger, -1 left)
+    link_top_x = -sign * 0.012  # the bars lean in towards the palm's hinges
+    geoms = [f'<geom name="tip_{side}" type="box" size="{_fmt(pt * 1.25, pw * 1.05, ph * 0.45)}" '
+             f'pos="{_fmt(tip_x, 0, ph * 1.45)}" rgba="0.78 0.79 0.8 1" {_VISUAL}/>',
+             ]
+    for k, y in enumerate((-pw * 0.62, pw * 0.62)):
+        geoms.append(f'<geom name="bar_{side}{k}" type="capsule" size="0.0035" '
+                     f'fromto="{_fmt(tip_x, y, ph * 1.8, tip_x + link_top_x, y, ph + 0.068)}" rgba="0.86 0.87 0.88 1" {_VISUAL}/>')
+    return "\n        ".join(geoms)
+
+
+_VISUAL = 'contype="0" conaffinity="0" mass="0"'
+
+
+def _clutter_mjcf(look: "Look", table_z: float) -> tuple[str, str]:
+    """(assets, worldbody geoms) of the look's background clutter (visual only)."""
+    assets, geoms = [], []
+    for i, _ in enumerate(look.clutter_textures):
+        assets.append(f'<texture name="clutter_tex{i}" type="2d" builtin="flat" rgb1="0.5 0.5 0.5" width="64" height="64"/>')
+        assets.append(f'<material name="clutter_mat{i}" texture="clutter_tex{i}" texrepeat="2 2" texuniform="true"/>')
+    for i, item in enumerate(look.clutter):
+        x, y, half_h = item.pos_m
+        geoms.append(f'<geom name="clutter{i}" type="{item.shape}" size="{_fmt(*item.size_m)}" pos="{_fmt(x, y, table_z + half_h)}" '
+                     f'euler="0 0 {item.yaw_deg:.4g}" material="clutter_mat{item.texture}" rgba="{_fmt(*item.rgba)}" {_VISUAL}/>')
+    return "\n    ".join(assets), "\n    ".join(geoms)
+
+
 def build_mjcf(spec: ObjectSpec, variation: SceneVariation = SceneVariation(), image_size: int = 112,
-               start_gap_mm: float = MAX_WIDTH_MM) -> str:
-    """The MJCF text of the rig holding ``spec``; the fingers start ``start_gap_mm`` apart."""
+               start_gap_mm: float = MAX_WIDTH_MM, look: "Look | None" = None) -> str:
+    """The MJCF text of the rig holding ``spec``; the fingers start ``start_gap_mm`` apart.
+
+    ``look`` (``camera.draw_look``; default the nominal one) sets the camera pose, the lights, the
+    background clutter and which textures the camera sees. It changes nothing of the physics: every
+    geom it adds is visual only. Procedural textures are placeholders here, filled in by
+    ``camera.write_textures`` once the model is compiled.
+    """
+    from graspstate.sim.camera import nominal_look
+
+    look = look or nominal_look()
+    pose = look.pose
+    render_px = max(int(image_size) * look.supersample, 64)
     ky, kz = variation.depth_height_scale
     sx, sy, sz = (s * k / 1000.0 for s, k in zip(spec.size_mm, (1.0, ky, kz)))
     counts = [max(4, int(round(s * 1000.0 / p)) + 1) for s, p in zip((sx, sy, sz), VERTEX_PITCH_MM)]
@@ -114,37 +159,53 @@ def build_mjcf(spec: ObjectSpec, variation: SceneVariation = SceneVariation(), i
     friction = spec.friction * variation.friction_scale
     mass = spec.mass_kg * variation.mass_scale
     lx, ly = variation.light_offset
+    lamp = look.lamp_pos
+    if look.object_texture is None:
+        obj_texture = (f'<texture name="obj_tex" type="2d" builtin="checker" rgb1="{_fmt(*rgb1)}" rgb2="{_fmt(*rgb2)}" '
+                       'width="64" height="64"/>')
+        obj_repeat = "3 3"
+    else:
+        h, w = look.object_texture.shape[:2]
+        obj_texture = f'<texture name="obj_tex" type="2d" builtin="flat" rgb1="0.5 0.5 0.5" width="{w}" height="{h}"/>'
+        obj_repeat = "1 1"
+    clutter_assets, clutter_geoms = _clutter_mjcf(look, 0.0)
     return f"""
 <mujoco model="graspstate_rig_{spec.name}">
   <compiler autolimits="true"/>
   <option timestep="{TIMESTEP_S:.10g}" integrator="discrete" cone="elliptic" impratio="10" gravity="0 0 -9.81"/>
   <visual>
     <quality shadowsize="0" offsamples="0"/>
-    <global offwidth="{max(image_size, 64)}" offheight="{max(image_size, 64)}"/>
-    <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5"/>
+    <global offwidth="{render_px}" offheight="{render_px}"/>
+    <headlight ambient="{_fmt(*[look.headlight[0]] * 3)}" diffuse="{_fmt(*[look.headlight[1]] * 3)}"/>
   </visual>
   <asset>
-    <texture name="obj_tex" type="2d" builtin="checker" rgb1="{_fmt(*rgb1)}" rgb2="{_fmt(*rgb2)}" width="64" height="64"/>
-    <material name="obj_mat" texture="obj_tex" texrepeat="3 3"/>
-    <texture name="table_tex" type="2d" builtin="flat" rgb1="0.55 0.5 0.45" width="8" height="8"/>
-    <material name="table_mat" texture="table_tex"/>
+    {obj_texture}
+    <material name="obj_mat" texture="obj_tex" texrepeat="{obj_repeat}"/>
+    <texture name="table_tex" type="2d" builtin="flat" rgb1="0.55 0.5 0.45" width="128" height="128"/>
+    <material name="table_mat" texture="table_tex" texrepeat="12 12" texuniform="true"/>
+    {clutter_assets}
   </asset>
   <worldbody>
-    <light pos="{_fmt(lx, ly - 0.3, 0.6)}" dir="{_fmt(-lx, 0.3 - ly, -0.6)}" diffuse="0.6 0.6 0.6"/>
+    <light pos="{_fmt(lx + lamp[0], ly + lamp[1], lamp[2])}" dir="{_fmt(-lx - lamp[0], -ly - lamp[1], -lamp[2])}" diffuse="{_fmt(*look.lamp_rgb)}"/>
     <geom name="table" type="plane" size="0.4 0.4 0.4" material="table_mat" condim="1" priority="2"/>
+    {clutter_geoms}
     <body name="stage" pos="0 0 {zc:.6g}" gravcomp="1">
       <joint name="lift" type="slide" axis="0 0 1"/>
-      <geom name="palm" type="box" size="0.07 0.015 0.012" pos="0 0 {ph + 0.075:.6g}" mass="0.4" rgba="0.25 0.25 0.28 1" contype="0" conaffinity="0"/>
-      <camera name="wrist" pos="0 -0.095 0.06" xyaxes="1 0 0 0 0.06 0.095" fovy="55"/>
+      <geom name="palm" type="box" size="0.07 0.015 0.012" pos="0 0 {ph + 0.075:.6g}" mass="0.4" rgba="0.82 0.83 0.84 1" contype="0" conaffinity="0" group="3"/>
+      <geom name="palm_plate" type="box" size="0.045 0.012 0.006" pos="0 0.004 {ph + 0.074:.6g}" rgba="0.8 0.81 0.82 1" {_VISUAL}/>
+      <geom name="camera_mount" type="box" size="0.012 0.01 0.01" pos="{_fmt(pose.x_mm / 1000.0, pose.y_mm / 1000.0 - 0.012, pose.z_mm / 1000.0)}" rgba="0.1 0.1 0.1 1" {_VISUAL}/>
+      <camera name="wrist" pos="{_fmt(pose.x_mm / 1000.0, pose.y_mm / 1000.0, pose.z_mm / 1000.0)}" xyaxes="{_fmt(*pose.xyaxes())}" fovy="{pose.fovy_deg:.6g}"/>
       <body name="finger_left" pos="{-open_half - pt:.6g} 0 0" gravcomp="1">
         <joint name="finger_left" type="slide" axis="1 0 0" range="0 {open_half:.6g}"/>
-        <geom name="pad_left" type="box" size="{_fmt(pt, pw, ph)}" mass="0.08" rgba="0.15 0.15 0.15 1" friction="0.1 0.005 0.0001"/>
-        <geom name="link_left" type="box" size="{_fmt(pt * 0.8, pw * 0.7, 0.04)}" pos="{-pt * 0.2:.6g} 0 {ph + 0.04:.6g}" mass="0.02" rgba="0.6 0.6 0.62 1" contype="0" conaffinity="0"/>
+        <geom name="pad_left" type="box" size="{_fmt(pt, pw, ph)}" mass="0.08" rgba="0.12 0.12 0.13 1" friction="0.1 0.005 0.0001"/>
+        <geom name="link_left" type="box" size="{_fmt(pt * 0.8, pw * 0.7, 0.04)}" pos="{-pt * 0.2:.6g} 0 {ph + 0.04:.6g}" mass="0.02" group="3" contype="0" conaffinity="0"/>
+        {_rg2_finger_visuals("left", -1.0, pt, pw, ph)}
       </body>
       <body name="finger_right" pos="{open_half + pt:.6g} 0 0" gravcomp="1">
         <joint name="finger_right" type="slide" axis="-1 0 0" range="0 {open_half:.6g}"/>
-        <geom name="pad_right" type="box" size="{_fmt(pt, pw, ph)}" mass="0.08" rgba="0.35 0.35 0.35 1" friction="0.1 0.005 0.0001"/>
-        <geom name="link_right" type="box" size="{_fmt(pt * 0.8, pw * 0.7, 0.04)}" pos="{pt * 0.2:.6g} 0 {ph + 0.04:.6g}" mass="0.02" rgba="0.6 0.6 0.62 1" contype="0" conaffinity="0"/>
+        <geom name="pad_right" type="box" size="{_fmt(pt, pw, ph)}" mass="0.08" rgba="0.12 0.12 0.13 1" friction="0.1 0.005 0.0001"/>
+        <geom name="link_right" type="box" size="{_fmt(pt * 0.8, pw * 0.7, 0.04)}" pos="{pt * 0.2:.6g} 0 {ph + 0.04:.6g}" mass="0.02" group="3" contype="0" conaffinity="0"/>
+        {_rg2_finger_visuals("right", 1.0, pt, pw, ph)}
       </body>
     </body>
     <flexcomp name="object" type="{spec.shape}" dim="3" dof="trilinear" count="{counts[0]} {counts[1]} {counts[2]}"

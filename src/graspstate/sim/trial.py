@@ -21,6 +21,7 @@ import numpy as np
 import yaml
 
 from graspstate.data.layout import CaseName, CaseRecording
+from graspstate.sim.camera import check_view, draw_look, expose, nominal_look, write_textures
 from graspstate.sim.objects import ObjectSpec
 from graspstate.sim.scene import (
     MAX_WIDTH_MM, SceneVariation, build_mjcf, clamp_command, joint_to_width, width_to_joint,
@@ -28,6 +29,9 @@ from graspstate.sim.scene import (
 from graspstate.sim.sensors import TactileSensorModel, TaxelPad, WristCamera, tactile_to_image
 
 SLIDING, APPROPRIATE, EXCESSIVE = 0, 1, 2
+# TrialConfig fields that may be negative: the camera's fixed shift from its nominal pose
+SIGNED_FIELDS = frozenset({"camera_dx_mm", "camera_dy_mm", "camera_dz_mm", "camera_pitch_deg", "camera_roll_deg",
+                           "camera_fov_deg"})
 PHASES = ("approach", "close", "lift", "hold")
 # Columns of ``state_per_visual_frame`` (one row per visual frame) and of GraspState.as_row().
 _SENSOR = TactileSensorModel()  # the defaults of the tactile_* fields below
@@ -68,12 +72,32 @@ class TrialConfig:
     tactile_dead_channel_prob: float = _SENSOR.dead_channel_prob  # channels reading 0
     tactile_stuck_channel_prob: float = _SENSOR.stuck_channel_prob  # channels stuck at full scale
     time_base_ms: float = 1.5645566e12  # epoch-ms style time stamps start here (a real-data era)
+    # the wrist camera and the scene's look (sim/camera.py; ranges in sim/camera.yaml); visual only,
+    # drawn from a stream of their own, so they never change a trial's physics or tactile readings
+    photo_textures: float = 0.0  # chance of a procedural photo-like object texture instead of the checker
+    scene_randomisation: float = 0.0  # share of camera.yaml's lighting/exposure/clutter/table ranges
+    view_jitter: float = 0.0  # share of camera.yaml's per-trial camera pose jitter ranges
+    camera_dx_mm: float = 0.0  # a fixed shift of the camera from its nominal pose (signed)
+    camera_dy_mm: float = 0.0
+    camera_dz_mm: float = 0.0
+    camera_pitch_deg: float = 0.0
+    camera_roll_deg: float = 0.0
+    camera_fov_deg: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
-                raise ValueError(f"TrialConfig.{f.name}={value!r}: expected a finite number >= 0")
+            low_ok = f.name in SIGNED_FIELDS or value >= 0
+            if not isinstance(value, (int, float)) or not np.isfinite(value) or not low_ok:
+                raise ValueError(f"TrialConfig.{f.name}={value!r}: expected a finite number"
+                                 + ("" if f.name in SIGNED_FIELDS else " >= 0"))
+        for name in ("photo_textures", "scene_randomisation", "view_jitter"):
+            if getattr(self, name) > 1:
+                raise ValueError(f"TrialConfig.{name}={getattr(self, name)!r}: expected a share in [0, 1]")
+        try:
+            check_view(self)
+        except ValueError as exc:
+            raise ValueError(f"TrialConfig: the camera_* shift and view_jitter give {exc}") from None
         for name in ("close_speed_mm_s", "lift_speed_mm_s", "camera_hz", "tactile_hz", "slip_threshold_mm"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"TrialConfig.{name} must be > 0")
@@ -195,8 +219,12 @@ class GraspSession:
         rng = np.random.default_rng(self.seed)
         self.variation = SceneVariation.draw(rng, config.random_colours, config.size_jitter)
         self._start_gap = min(MAX_WIDTH_MM, spec.width_mm + config.approach_margin_mm)
+        # the look (camera pose, lights, clutter, textures) has its own stream: physics unchanged
+        self.look = draw_look(config, self.seed) if render else nominal_look()
         self.model = mujoco.MjModel.from_xml_string(
-            build_mjcf(spec, self.variation, image_size, start_gap_mm=self._start_gap))
+            build_mjcf(spec, self.variation, image_size, start_gap_mm=self._start_gap, look=self.look))
+        if render:
+            write_textures(self.model, self.look)
         self.data = mujoco.MjData(self.model)
         mujoco.mj_resetDataKeyframe(self.model, self.data, 0)
         mujoco.mj_forward(self.model, self.data)
@@ -210,7 +238,7 @@ class GraspSession:
         if np.any(self._node_bodies < 0):
             raise RuntimeError("the object flex has no trilinear node bodies object_<i>_<j>_<k>")
         self.pad = TaxelPad(m, "pad_left", inward_axis=1.0, sensor=config.sensor_model(), rng=rng)
-        self.camera = WristCamera(m, image_size) if render else None
+        self.camera = WristCamera(m, image_size * self.look.supersample) if render else None
         self.image_size = int(image_size)
 
         dt_ms = 1000.0 * m.opt.timestep
@@ -354,7 +382,7 @@ class GraspSession:
         self._track()
         if not readings:  # the state's normal force: the pad's true forces at its last reading
             self.pad.read(self.data)
-        frame = self.camera.render(self.data) if self.camera is not None else None
+        frame = expose(self.camera.render(self.data), self.look, self.image_size) if self.camera is not None else None
         self._next_camera += 1
         self._last_state = self._state(float(self.pad.last_true[..., 2].sum()))
         tactile = np.stack(readings) if readings else np.zeros((0, 4, 4, 3), np.float32)
@@ -425,6 +453,7 @@ def run_trial(spec: ObjectSpec, width_mm: float, force_n: float, seed: int = 0, 
             states.append(tick.state)
         outcome = session.outcome()
         width, force = session.preset
+        pose = session.look.pose.as_row()
     recording = None
     if render:
         forces = np.stack(tactile).astype(np.float32)
@@ -432,6 +461,7 @@ def run_trial(spec: ObjectSpec, width_mm: float, force_n: float, seed: int = 0, 
             visual=np.stack(frames), visual_times=np.asarray(vtimes, np.float64),
             tactile=tactile_to_image(forces), tactile_times=np.asarray(ttimes, np.float64),
             extras={"tactile_forces": forces,
-                    "state_per_visual_frame": np.stack([s.as_row() for s in states])},
+                    "state_per_visual_frame": np.stack([s.as_row() for s in states]),
+                    "camera_pose": pose},
         )
     return TrialResult(spec.name, width, force, int(seed), outcome, recording, states)
