@@ -26,7 +26,7 @@ import argparse
 import torch
 
 from graspstate.models import create_model
-from graspstate.models.layers import onednn_conv
+from graspstate.models.conv import onednn_conv
 from graspstate.models.profile import count_flops, forward_seconds, matmul_flop_rate, unpadded_flops
 
 THROUGHPUT_TARGET = 0.80  # share of the matmul rate at batch 8

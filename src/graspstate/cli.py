@@ -341,7 +341,7 @@ def _add_demo(p: argparse.ArgumentParser) -> None:
 @command("demo", "the main job: simulate, train, evaluate, closed loop, one report")
 @arguments(_add_demo)
 def _demo(args) -> int:
-    from graspstate.control.demo import DemoConfig, run_demo
+    from graspstate.app.demo import DemoConfig, run_demo
 
     overrides = {"out": args.out} if args.out else {}
     try:

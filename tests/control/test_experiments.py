@@ -11,10 +11,9 @@ import torch
 
 from graspstate.control.experiments import (
     ExperimentConfig,
-    LoadedRun,
     TrialTrace,
     compare_on_object,
-    load_run,
+    run_assessor,
     run_closed_loop,
     summarise,
     summary_markdown,
@@ -22,7 +21,8 @@ from graspstate.control.experiments import (
 from graspstate.control.policies import create_controller
 from graspstate.data.normalize import ChannelStats
 from graspstate.data.windows import WindowSpec
-from graspstate.models.layers import ModelConfig
+from graspstate.models.base import ModelConfig
+from graspstate.runs import Run, load_run
 from graspstate.sim.objects import load_catalogue
 from graspstate.sim.trial import TrialConfig
 
@@ -44,8 +44,8 @@ class _Constant(torch.nn.Module):
         return logits
 
 
-def _run(state: int) -> LoadedRun:
-    return LoadedRun(Path("unused"), _Constant(state), ChannelStats.identity(), WindowSpec(length=3), ("tofu_box",))
+def _run(state: int) -> Run:
+    return Run(Path("unused"), _Constant(state), ChannelStats.identity(), WindowSpec(length=3), ("tofu_box",))
 
 
 def _trace(true_state, predicted, phase=None, final_def=1.0, lift=19.0, label=1) -> TrialTrace:
@@ -85,7 +85,7 @@ def test_closed_loop_applies_the_controller_at_every_assessed_tick(controller, w
     run = _run(state=2)  # always "excessive"
     threads_before = torch.get_num_threads()
     config = ExperimentConfig(jpeg_quality=95, adjust_before_lift=True)
-    trace = run_closed_loop(spec, run.assessor(), create_controller(controller), "excessive", config, SHORT)
+    trace = run_closed_loop(spec, run_assessor(run), create_controller(controller), "excessive", config, SHORT)
     pred = np.asarray(trace.predicted)
     assessed = int((pred == 2).sum())
     assert set(pred.tolist()) <= {-1, 2} and assessed == run.model.calls > 20
@@ -103,7 +103,7 @@ def test_adjustment_can_wait_for_the_lift():
     spec = load_catalogue().get("tofu_box")
     run = _run(state=2)  # always "excessive"
     config = ExperimentConfig()  # the default: adjust only once the lift has begun
-    trace = run_closed_loop(spec, run.assessor(), create_controller("paper-corrected"), "excessive", config, SHORT)
+    trace = run_closed_loop(spec, run_assessor(run), create_controller("paper-corrected"), "excessive", config, SHORT)
     phase, width = np.asarray(trace.phase), np.asarray(trace.command_width_mm)
     w0, _ = config.preset(spec, "excessive")
     assert np.all(width[phase < 2] == w0) and (np.asarray(trace.predicted)[phase < 2] == 2).any()

@@ -111,3 +111,13 @@ def test_feed_drives_a_real_assessor():
         if k % 2 == 1:
             decisions.append(assessor.push_visual(np.zeros((16, 16, 3), np.uint8), (t0 + k / 60.0 + 0.001) * 1000.0))
     assert assessor.counters["tactile_duplicate"] == 0 and any(d is not None for d in decisions)
+
+
+def test_encoder_and_simulator_share_one_tactile_encoding():
+    from graspstate.sim.sensors import tactile_to_image
+
+    # one count = 1 mN with the simulator's full scale: the live pad writes the simulator's pixels
+    encoder = TactileEncoder(counts_per_pixel=(1000.0 / 127, 1000.0 / 127, 6000.0 / 255), baseline_frames=1)
+    assert encoder.encode(np.zeros(48)) is None
+    forces = np.random.default_rng(0).uniform([-1.2, -1.2, -0.5], [1.2, 1.2, 7.0], (4, 4, 3))
+    assert np.array_equal(encoder.encode(np.rint(1000 * forces).reshape(16, 3)), tactile_to_image(np.rint(1000 * forces) / 1000))

@@ -9,7 +9,7 @@ import torch
 import torch.nn.functional as F
 
 from graspstate.models import create_model
-from graspstate.models.layers import Conv3d
+from graspstate.models.conv import Conv3d
 from graspstate.models.profile import count_parameters, count_parameters_of
 
 # Table I at 112x112 / 5 frames, counted by hand: visual convs 27,655,936 + fc1 33,558,528 +
@@ -132,7 +132,7 @@ def test_fast_conv_matches_reference_and_trains():
 
 
 def test_onednn_switch_gives_the_same_outputs():
-    from graspstate.models.layers import onednn_conv
+    from graspstate.models.conv import onednn_conv
 
     torch.manual_seed(0)
     model = create_model("compact_c3d", image_size=32).eval()

@@ -7,10 +7,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from graspstate.sim.sensors import (
-    TACTILE_NORMAL_FULL_SCALE_N, TACTILE_SHEAR_FULL_SCALE_N, TactileSensorModel, _SensorInstance,
-    image_to_tactile, tactile_to_image,
-)
+from graspstate.domain import TACTILE_NORMAL_FULL_SCALE_N, TACTILE_SHEAR_FULL_SCALE_N
+from graspstate.sim.sensors import TactileSensorModel, _SensorInstance, image_to_tactile, tactile_to_image
 from graspstate.sim.trial import TrialConfig
 
 

@@ -33,14 +33,15 @@ import bisect
 import time
 from collections import deque
 from dataclasses import dataclass, field
+
 import numpy as np
 import torch
 
 from graspstate.data.dataset import to_tensor
-from graspstate.data.layout import LABELS
 from graspstate.data.normalize import ChannelStats
 from graspstate.data.sources import channel_first, resize_frame
 from graspstate.data.windows import WindowSpec, newest_window
+from graspstate.domain import CAMERA_HZ, LABELS, TACTILE_HZ, TAXEL_GRID
 
 
 @dataclass(frozen=True)
@@ -48,8 +49,8 @@ class AssessorConfig:
     """Stream expectations and the policy for dropped camera frames (see the module docstring)."""
 
     time_units_per_second: float = 1000.0
-    visual_hz: float = 30.0
-    tactile_hz: float = 60.0
+    visual_hz: float = CAMERA_HZ
+    tactile_hz: float = TACTILE_HZ
     gap_factor: float = 1.8
     stall_periods: float = 4.0
     on_visual_gap: str = "restart"
@@ -172,7 +173,7 @@ class GraspStateAssessor:
 
     def push_tactile(self, frame: np.ndarray, t: float) -> None:
         """Buffer one 4x4x3 uint8 tactile frame stamped ``t``."""
-        frame = _check_frame(frame, (4, 4, 3), "tactile")
+        frame = _check_frame(frame, (*TAXEL_GRID, 3), "tactile")
         t = float(t)
         times = self._tactile.times
         if times and t <= times[-1]:

@@ -32,14 +32,18 @@ from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
+import torch
 from PIL import Image
 from tqdm import tqdm
 
 from graspstate.control.assessor import AssessorConfig, GraspStateAssessor
-from graspstate.control.policies import Controller, GripperLimits, create_controller
-from graspstate.data.layout import LABELS, write_image
-from graspstate.data.normalize import ChannelStats
-from graspstate.data.windows import WindowSpec
+from graspstate.control.policies import Controller, create_controller
+from graspstate.data.layout import write_image
+from graspstate.domain import LABELS, GripperLimits
+from graspstate.runs import Run, load_run
+from graspstate.sim.objects import load_catalogue
+from graspstate.sim.sensors import tactile_to_image
+from graspstate.sim.trial import GraspSession, TrialConfig
 
 STARTS = ("sliding", "excessive")
 DEFAULT_CONTROLLERS = ("paper", "paper-corrected", "adaptive")
@@ -170,8 +174,6 @@ def _jpeg(frame: np.ndarray, quality: int | None) -> np.ndarray:
 @contextlib.contextmanager
 def _torch_threads(threads: int | None):
     """Run with ``threads`` torch threads, restoring the caller's setting afterwards."""
-    import torch
-
     before = torch.get_num_threads()
     if threads is not None:
         torch.set_num_threads(threads)
@@ -184,9 +186,6 @@ def _torch_threads(threads: int | None):
 def run_closed_loop(spec, assessor: GraspStateAssessor, controller: Controller, start: str,
                     config: ExperimentConfig = ExperimentConfig(), trial_config=None) -> TrialTrace:
     """One trial of ``controller`` from the ``start`` preset on object ``spec``; ``hold`` = no adjustment."""
-    from graspstate.sim.sensors import tactile_to_image
-    from graspstate.sim.trial import GraspSession, TrialConfig
-
     width, force = config.preset(spec, start)
     command = controller.reset(width, force)
     assessor.reset()
@@ -221,35 +220,9 @@ def run_closed_loop(spec, assessor: GraspStateAssessor, controller: Controller, 
 # ---------------------------------------------------------------------- a trained run
 
 
-@dataclass
-class LoadedRun:
-    """What the closed loop needs from a training run folder."""
-
-    path: Path
-    model: object
-    stats: ChannelStats
-    spec: WindowSpec
-    test_objects: tuple[str, ...]
-
-    def assessor(self) -> GraspStateAssessor:
-        return GraspStateAssessor(self.model, self.stats, self.spec, AssessorConfig(time_units_per_second=1000.0))
-
-
-def load_run(run: Path | str) -> LoadedRun:
-    """Best model, statistics, window spec and held-out objects of a ``graspstate train`` run."""
-    from graspstate.data.splits import Split
-    from graspstate.training.data_setup import SPLIT_FILE, STATS_FILE
-    from graspstate.training.evaluate import load_best_model, load_run_config
-
-    run = Path(run)
-    config = load_run_config(run)
-    for name in (STATS_FILE, SPLIT_FILE):
-        if not (run / name).is_file():
-            raise FileNotFoundError(f"{run / name}: missing; the closed loop needs the run's {name} (written by training)")
-    model = load_best_model(run, config).eval()
-    split = Split.load(run / SPLIT_FILE)
-    return LoadedRun(run, model, ChannelStats.load(run / STATS_FILE), WindowSpec(config.length, config.interval),
-                     tuple(split.test))
+def run_assessor(run: Run) -> GraspStateAssessor:
+    """A streaming assessor for a trained run's best model, on epoch-millisecond time stamps."""
+    return GraspStateAssessor(run.model, run.stats, run.spec, AssessorConfig(time_units_per_second=1000.0))
 
 
 # ---------------------------------------------------------------------- plots and tables
@@ -257,6 +230,7 @@ def load_run(run: Path | str) -> LoadedRun:
 
 def plot_traces(traces: Sequence[TrialTrace], path: Path | str, title: str) -> Path:
     """Width, force, predicted and true state against time (solid: adjusted, dashed: not), atomically."""
+    # lazy: choosing the headless backend is a process-wide setting, made only when a plot is drawn
     import matplotlib
 
     matplotlib.use("Agg")
@@ -336,11 +310,11 @@ def _atomic_text(path: Path, text: str) -> None:
 # ---------------------------------------------------------------------- experiments
 
 
-def compare_on_object(run: LoadedRun, spec, start: str, controllers: Sequence[str], out: Path,
+def compare_on_object(run: Run, spec, start: str, controllers: Sequence[str], out: Path,
                       config: ExperimentConfig = ExperimentConfig(), trial_config=None) -> list[TrialTrace]:
     """``hold`` plus each controller from one preset on one object: traces JSON and one PNG."""
     limits = GripperLimits(force_quantum_n=config.force_quantum_n)
-    assessor = run.assessor()
+    assessor = run_assessor(run)
     traces = [run_closed_loop(spec, assessor, create_controller(name, limits), start, config, trial_config)
               for name in ("hold", *[c for c in controllers if c != "hold"])]
     stem = f"{spec.name}_{start}"
@@ -354,8 +328,6 @@ def compare_on_object(run: LoadedRun, spec, start: str, controllers: Sequence[st
 def run_control(run: Path | str, object_name: str, start: str, controller: str = "adaptive",
                 out: Path | str | None = None, config: ExperimentConfig = ExperimentConfig()) -> dict:
     """``graspstate control --object``: one object and start, with and without adjustment."""
-    from graspstate.sim.objects import load_catalogue
-
     loaded = load_run(run)
     spec = load_catalogue().get(object_name)
     out = Path(out) if out is not None else loaded.path / "control"
@@ -367,10 +339,8 @@ def run_control(run: Path | str, object_name: str, start: str, controller: str =
 def run_batch(run: Path | str, objects: Sequence[str] | None = None, starts: Sequence[str] = STARTS,
               controllers: Sequence[str] = DEFAULT_CONTROLLERS, out: Path | str | None = None,
               config: ExperimentConfig = ExperimentConfig(), trial_config=None, progress: bool = True,
-              loaded: LoadedRun | None = None) -> dict:
+              loaded: Run | None = None) -> dict:
     """Every held-out object (default: the run's test split) x start x controller, plus ``hold``."""
-    from graspstate.sim.objects import load_catalogue
-
     loaded = loaded or load_run(run)
     catalogue = load_catalogue()
     names = list(objects) if objects else list(loaded.test_objects)

@@ -24,53 +24,11 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any, Callable
 
-from graspstate.data.layout import LABELS
-
-SLIDING, APPROPRIATE, EXCESSIVE = 0, 1, 2
-
-
-@dataclass(frozen=True)
-class GripperCommand:
-    """A width (mm) / force (N) command for the parallel gripper."""
-
-    width_mm: float
-    force_n: float
-
-
-@dataclass(frozen=True)
-class GripperLimits:
-    """The gripper's command range; ``force_quantum_n`` = 2.0 models the older RG2's 2 N steps."""
-
-    min_force_n: float = 3.0
-    max_force_n: float = 40.0
-    min_width_mm: float = 0.0
-    max_width_mm: float = 110.0
-    force_quantum_n: float | None = None
-
-    def __post_init__(self) -> None:
-        if not 0 <= self.min_force_n < self.max_force_n:
-            raise ValueError(f"GripperLimits: need 0 <= min_force_n < max_force_n, got {self.min_force_n}, {self.max_force_n}")
-        if not 0 <= self.min_width_mm < self.max_width_mm:
-            raise ValueError(f"GripperLimits: need 0 <= min_width_mm < max_width_mm, got {self.min_width_mm}, {self.max_width_mm}")
-        if self.force_quantum_n is not None and self.force_quantum_n <= 0:
-            raise ValueError(f"GripperLimits.force_quantum_n must be > 0 or None, got {self.force_quantum_n}")
-
-    def clamp(self, width_mm: float, force_n: float) -> GripperCommand:
-        """The nearest command the gripper accepts (force rounded to its quantum, then clamped)."""
-        if not (math.isfinite(width_mm) and math.isfinite(force_n)):
-            raise ValueError(f"gripper command must be finite, got width {width_mm} mm, force {force_n} N")
-        force = force_n
-        if self.force_quantum_n:
-            q = self.force_quantum_n
-            lo, hi = math.ceil(self.min_force_n / q) * q, math.floor(self.max_force_n / q) * q
-            force = min(max(math.floor(force / q + 0.5) * q, lo), hi)  # half up, not to even
-        force = min(max(force, self.min_force_n), self.max_force_n)
-        width = min(max(width_mm, self.min_width_mm), self.max_width_mm)
-        return GripperCommand(float(width), float(force))
+from graspstate.domain import APPROPRIATE, EXCESSIVE, LABELS, SLIDING, GraspState, GripperCommand, GripperLimits
 
 
 def _check_state(state: int | None) -> None:
-    if state is not None and state not in (SLIDING, APPROPRIATE, EXCESSIVE):
+    if state is not None and state not in tuple(GraspState):
         raise ValueError(f"grasp state must be 0 (sliding), 1 (appropriate), 2 (excessive) or None, got {state!r}")
 
 

@@ -21,13 +21,14 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-LABELS: tuple[str, ...] = ("sliding", "appropriate", "excessive")
+from graspstate.domain import CAMERA_HZ as NOMINAL_VISUAL_HZ
+from graspstate.domain import LABELS, TAXEL_GRID
+from graspstate.domain import TACTILE_HZ as NOMINAL_TACTILE_HZ
+
 VISUAL_DIR, TACTILE_DIR = "visual", "tactile"
 VISUAL_TIMES, TACTILE_TIMES = "visual_time_list.npy", "tactile_time_list.npy"
 CSV_DIR = "tactile_raw"  # raw-tactile CSV variant: <case>/tactile_raw/<case>.csv
-NOMINAL_VISUAL_HZ, NOMINAL_TACTILE_HZ = 30.0, 60.0
 NOMINAL_TACTILE_PHASE = 0.5  # nominal tactile stamps sit half a period after the camera's
-TAXEL_GRID = (4, 4)
 
 _CASE_RE = re.compile(r"^(?P<width>\d+(?:\.\d{1,2})?)_(?P<force>\d+)_(?P<label>\d+)$")
 

@@ -19,7 +19,6 @@ from PIL import Image
 from graspstate.data.layout import (
     TACTILE_DIR,
     VISUAL_DIR,
-    TAXEL_GRID,
     CaseRef,
     case_csv_path,
     case_time_stamps,
@@ -27,6 +26,7 @@ from graspstate.data.layout import (
     read_tactile_csv,
 )
 from graspstate.data.validate import CaseCheck, check_case
+from graspstate.domain import TAXEL_GRID
 
 
 class CaseSource(Protocol):

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from graspstate.data.layout import LABELS
+from graspstate.domain import LABELS
 from graspstate.data.validate import CaseCheck, check_dataset
 
 

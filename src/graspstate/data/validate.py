@@ -21,7 +21,6 @@ from graspstate.data.layout import (
     NOMINAL_VISUAL_HZ,
     TACTILE_DIR,
     TACTILE_TIMES,
-    TAXEL_GRID,
     VISUAL_DIR,
     VISUAL_TIMES,
     CaseName,
@@ -31,6 +30,7 @@ from graspstate.data.layout import (
     read_tactile_csv,
     times_problem,
 )
+from graspstate.domain import TAXEL_GRID
 
 
 @dataclass(frozen=True)

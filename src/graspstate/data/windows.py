@@ -16,6 +16,8 @@ from typing import Mapping
 
 import numpy as np
 
+from graspstate.domain import TACTILE_PER_VISUAL
+
 
 @dataclass(frozen=True)
 class WindowSpec:
@@ -35,7 +37,7 @@ class WindowSpec:
 
     @property
     def tactile_length(self) -> int:
-        return 2 * self.length
+        return TACTILE_PER_VISUAL * self.length
 
     @property
     def span(self) -> int:

@@ -13,7 +13,7 @@ register   meaning
 275        actual width with fingertip offset, 0.1 mm (read)
 =========  =====================================================
 
-A controller's :class:`~graspstate.control.policies.GripperCommand` becomes one "write multiple
+A controller's :class:`~graspstate.domain.GripperCommand` becomes one "write multiple
 registers" request (function 16) of force, width and grip; replies are decoded and checked
 against the request. The caller owns the TCP connection (``socket.sendall(frame)``), so the
 encoding is testable against recorded bytes with no network.
@@ -24,7 +24,7 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 
-from graspstate.control.policies import GripperCommand, GripperLimits
+from graspstate.domain import GripperCommand, GripperLimits
 
 PORT, UNIT_ID = 502, 65
 REG_TARGET_FORCE, REG_TARGET_WIDTH, REG_CONTROL = 0, 1, 2

@@ -13,9 +13,11 @@ parses and converts: the websocket connection itself belongs to the caller (no n
 
 The GSA layout stores a tactile frame as 4x4 RGB pixels (R, G, B = x, y, z). How the real dataset
 mapped counts to pixels is not documented, so :class:`TactileEncoder` makes the mapping explicit:
-counts minus a baseline (the unloaded pad, learnt from the first frames), divided by a per-axis
-scale, offset so that shear is centred on 128 and normal force starts at 0, clipped to 0-255. Its
-parameters must match how the training data were encoded.
+counts minus a baseline (the unloaded pad, learnt from the first frames), encoded with the shared
+tactile pixel encoding (:func:`graspstate.domain.tactile_to_pixels`: shear centred on 128, normal
+force from 0, clipped to 0-255) at a full scale of ``counts_per_pixel`` x the pixel span, so one
+pixel step is ``counts_per_pixel`` counts. Its parameters must match how the training data were
+encoded.
 """
 
 from __future__ import annotations
@@ -26,8 +28,7 @@ from typing import Any
 
 import numpy as np
 
-TAXELS = 16
-GRID = (4, 4)
+from graspstate.domain import TACTILE_PIXEL_SPAN, TAXEL_GRID, TAXELS, tactile_to_pixels
 
 
 class XelaMessageError(ValueError):
@@ -128,9 +129,8 @@ class TactileEncoder:
             self._sum += counts
             self._seen += 1
             return None
-        delta = (counts - self._sum / self._seen) / np.asarray(self.counts_per_pixel)
-        pixels = delta + np.array([128.0, 128.0, 0.0])
-        return np.clip(np.rint(pixels), 0, 255).astype(np.uint8).reshape(*GRID, 3)
+        full_scale = np.asarray(self.counts_per_pixel) * np.asarray(TACTILE_PIXEL_SPAN)
+        return tactile_to_pixels(counts - self._sum / self._seen, full_scale).reshape(*TAXEL_GRID, 3)
 
 
 class XelaFeed:

@@ -4,7 +4,7 @@ Every model maps ``visual [N, 3, m, H, W]`` and ``tactile [N, 3, 2m, 4, 4]`` to 
 build them by name with ``create_model(name, **config)``.
 """
 
-from graspstate.models.layers import GraspStateModel, ModelConfig
+from graspstate.models.base import GraspStateModel, ModelConfig
 from graspstate.models.registry import create_model, create_model_from_yaml, list_models
 
 __all__ = ["GraspStateModel", "ModelConfig", "create_model", "create_model_from_yaml", "list_models"]

@@ -29,17 +29,10 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from graspstate.models.layers import (
-    INPUT_CHANNELS,
-    TACTILE_GRID,
-    Conv3dStack,
-    GraspStateModel,
-    ModelConfig,
-    channels_last,
-    check_dropout,
-    mlp,
-    xavier_init,
-)
+from graspstate.domain import INPUT_CHANNELS, TAXEL_GRID
+from graspstate.models.base import GraspStateModel, ModelConfig, check_probability
+from graspstate.models.blocks import Conv3dStack, mlp, xavier_init
+from graspstate.models.conv import channels_last
 from graspstate.models.registry import register_model
 
 VISUAL_FEATURES = 4096
@@ -56,7 +49,7 @@ class C3DVTFNConfig(ModelConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        check_dropout(self, self.dropout)
+        check_probability(self, "dropout")
 
 
 class VisualC3D(nn.Module):
@@ -84,7 +77,7 @@ class TactileC3D(nn.Module):
 
     def __init__(self, tactile_len: int) -> None:
         super().__init__()
-        stack = Conv3dStack((INPUT_CHANNELS, tactile_len, TACTILE_GRID, TACTILE_GRID), source="C3D-VTFN tactile branch")
+        stack = Conv3dStack((INPUT_CHANNELS, tactile_len, *TAXEL_GRID), source="C3D-VTFN tactile branch")
         stack.conv("conv6", 8).pool("pool6", (2, 2, 2))
         stack.conv("conv7", 16).pool("pool7", (2, 2, 2))
         stack.conv("conv8", 32, kernel=(3, 1, 1), padding=(1, 0, 0)).pool("pool8", (2, 1, 1))

@@ -17,7 +17,7 @@ from typing import Any
 
 import torch
 
-from graspstate.models.layers import GraspStateModel
+from graspstate.models.base import GraspStateModel
 from graspstate.models.registry import create_model, model_class
 
 WEIGHTS_FILE = "model.safetensors"

@@ -15,16 +15,9 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from graspstate.models.layers import (
-    INPUT_CHANNELS,
-    TACTILE_GRID,
-    TACTILE_RATE_FACTOR,
-    GraspStateModel,
-    ModelConfig,
-    check_dropout,
-    check_positive_int,
-    xavier_init,
-)
+from graspstate.domain import INPUT_CHANNELS, TACTILE_PER_VISUAL, TAXELS
+from graspstate.models.base import GraspStateModel, ModelConfig, check_positive_int, check_probability
+from graspstate.models.blocks import xavier_init
 from graspstate.models.registry import register_model
 
 
@@ -38,7 +31,7 @@ class CNNLSTMConfig(ModelConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        check_dropout(self, self.dropout)
+        check_probability(self, "dropout")
         check_positive_int(self, "hidden_size")
 
 
@@ -77,7 +70,7 @@ class TaxelCNN(nn.Module):
     def __init__(self) -> None:
         super().__init__()
         self.body = _conv2d_block([INPUT_CHANNELS, 16, 32], pool=False)
-        self.fc = nn.Sequential(nn.Linear(32 * TACTILE_GRID * TACTILE_GRID, self.out_features), nn.ReLU(inplace=True))
+        self.fc = nn.Sequential(nn.Linear(32 * TAXELS, self.out_features), nn.ReLU(inplace=True))
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:  # [B, 3, 4, 4] -> [B, 64]
         return self.fc(self.body(frames).flatten(1))
@@ -100,7 +93,7 @@ class CNNLSTM(GraspStateModel):
         super().__init__(cfg)
         self.visual = FrameCNN() if cfg.uses_visual else None
         self.tactile = TaxelCNN() if cfg.uses_tactile else None
-        step = FrameCNN.out_features * cfg.uses_visual + TACTILE_RATE_FACTOR * TaxelCNN.out_features * cfg.uses_tactile
+        step = FrameCNN.out_features * cfg.uses_visual + TACTILE_PER_VISUAL * TaxelCNN.out_features * cfg.uses_tactile
         self.lstm = nn.LSTM(step, cfg.hidden_size, batch_first=True)
         self.dropout = nn.Dropout(cfg.dropout)
         self.classifier = nn.Linear(cfg.hidden_size, cfg.num_classes)

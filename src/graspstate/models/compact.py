@@ -21,18 +21,9 @@ from dataclasses import dataclass
 
 import torch
 
-from graspstate.models.layers import (
-    INPUT_CHANNELS,
-    TACTILE_GRID,
-    Conv3dStack,
-    GraspStateModel,
-    ModelConfig,
-    check_dropout,
-    check_positive_int,
-    check_probability,
-    mlp,
-    xavier_init,
-)
+from graspstate.domain import INPUT_CHANNELS, TAXEL_GRID
+from graspstate.models.base import GraspStateModel, ModelConfig, check_positive_int, check_probability
+from graspstate.models.blocks import Conv3dStack, mlp, xavier_init
 from graspstate.models.registry import register_model
 
 
@@ -49,7 +40,7 @@ class CompactC3DConfig(ModelConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        check_dropout(self, self.dropout)
+        check_probability(self, "dropout")
         check_positive_int(self, "width")
         check_probability(self, "modality_dropout", allow_one=True)
 
@@ -81,7 +72,7 @@ class CompactC3D(GraspStateModel):
             self.visual = stack.build()
             features += 2 * 4 * w
         if cfg.uses_tactile:
-            stack = Conv3dStack((INPUT_CHANNELS, cfg.tactile_len, TACTILE_GRID, TACTILE_GRID), source="compact tactile branch")
+            stack = Conv3dStack((INPUT_CHANNELS, cfg.tactile_len, *TAXEL_GRID), source="compact tactile branch")
             stack.conv("conv1", w, batch_norm=True)
             stack.conv("conv2", 2 * w, batch_norm=True)
             self.tactile = stack.build()

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from graspstate.models.layers import GraspStateModel
+from graspstate.models.base import GraspStateModel
 
 DEFAULT_OPSET = 17
 TOLERANCE = 1e-4

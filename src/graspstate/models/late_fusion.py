@@ -14,7 +14,8 @@ import torch
 from torch import nn
 
 from graspstate.models.c3d_vtfn import HIDDEN, TACTILE_FEATURES, VISUAL_FEATURES, TactileC3D, VisualC3D
-from graspstate.models.layers import GraspStateModel, ModelConfig, check_dropout, mlp, xavier_init
+from graspstate.models.base import GraspStateModel, ModelConfig, check_probability
+from graspstate.models.blocks import mlp, xavier_init
 from graspstate.models.registry import register_model
 
 
@@ -28,7 +29,7 @@ class LateFusionConfig(ModelConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        check_dropout(self, self.dropout)
+        check_probability(self, "dropout")
 
 
 @register_model("late_fusion")

@@ -15,7 +15,8 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 from tqdm import tqdm
 
-from graspstate.models.layers import GraspStateModel
+from graspstate.domain import PAPER_SIZES_M
+from graspstate.models.base import GraspStateModel
 from graspstate.models.registry import create_model, list_models
 
 
@@ -245,19 +246,12 @@ def print_models(
     return 0
 
 
-# The paper's "Size (M)" rows (Tables II, IV, V), for C3D-VTFN at its defaults except the one setting.
-PAPER_SIZES_M: dict[str, dict[Any, float]] = {
-    "seq_len": {3: 78.53, 4: 78.53, 5: 78.53, 6: 78.54, 7: 78.54, 8: 78.54},
-    "image_size": {32: 55.53, 64: 64.37, 112: 78.53, 224: 92.69, 512: 106.84},
-    "modality": {"tactile": 0.01, "visual": 78.52, "fusion": 78.53},
-}
-
-
 def paper_size_rows() -> list[tuple[str, Any, int, float]]:
     """(option, value, our parameter count, the paper's size in M) for every paper setting."""
     return [
         (option, value, count_parameters_of("c3d_vtfn", **{option: value}), paper)
         for option, settings in PAPER_SIZES_M.items()
+        if option != "interval"  # not a model option: the frame interval does not change the network
         for value, paper in settings.items()
     ]
 

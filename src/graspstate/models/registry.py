@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Callable, TypeVar
 
-from graspstate.models.layers import GraspStateModel, ModelConfig
+from graspstate.models.base import GraspStateModel, ModelConfig
 
 _REGISTRY: dict[str, type[GraspStateModel]] = {}
 M = TypeVar("M", bound=type[GraspStateModel])

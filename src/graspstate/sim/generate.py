@@ -33,11 +33,10 @@ import numpy as np
 from tqdm import tqdm
 
 from graspstate.data.layout import CaseName, format_width, write_case
+from graspstate.domain import APPROPRIATE, EXCESSIVE, SLIDING
 from graspstate.sim.objects import Catalogue, ObjectSpec, load_catalogue
 from graspstate.sim.scene import FINGER_KP, MAX_FORCE_N, MAX_WIDTH_MM, MIN_FORCE_N
-from graspstate.sim.trial import (
-    APPROPRIATE, EXCESSIVE, SLIDING, TrialConfig, TrialOutcome, run_trial,
-)
+from graspstate.sim.trial import TrialConfig, TrialOutcome, run_trial
 
 CALIBRATION_FORCES = (3.0, 4.5, 6.0, 7.5, 9.0, 11.0, 14.0, 18.0, 25.0, 40.0)
 FINGER_KP_N_PER_MM = FINGER_KP / 1000.0

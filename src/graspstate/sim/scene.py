@@ -18,14 +18,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from graspstate.domain import GRIPPER_MAX_FORCE_N as MAX_FORCE_N
+from graspstate.domain import GRIPPER_MAX_WIDTH_MM as MAX_WIDTH_MM
+from graspstate.domain import GRIPPER_MIN_FORCE_N as MIN_FORCE_N
+from graspstate.domain import GRIPPER_MIN_WIDTH_MM as MIN_WIDTH_MM
 from graspstate.sim.objects import ObjectSpec
 
 if TYPE_CHECKING:
     from graspstate.sim.camera import Look
-
-# The OnRobot RG2's range (DESIGN.md §5).
-MIN_WIDTH_MM, MAX_WIDTH_MM = 0.0, 110.0
-MIN_FORCE_N, MAX_FORCE_N = 3.0, 40.0
 
 PAD_HALF_MM = (4.0, 12.0, 12.0)  # pad box half sizes: thickness (x), width (y), height (z)
 FLEX_RADIUS_MM = 1.0  # collision radius of the flex vertices

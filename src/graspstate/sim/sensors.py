@@ -5,7 +5,9 @@ reading is built from ``mj_contactForce`` over the pad's contact points. Each co
 spread over the taxels with a Gaussian kernel (the elastomer cover of a uSkin spreads a point load
 over neighbouring taxels), so a contact's share is preserved and the total equals the contact force.
 
-Tactile image (the GSA layout's 4x4 RGB JPG, R, G, B = x, y, z), fixed scaling::
+Tactile image (the GSA layout's 4x4 RGB JPG, R, G, B = x, y, z): the shared encoding of
+:func:`graspstate.domain.tactile_to_pixels` at the simulator's full scale
+(``domain.TACTILE_FULL_SCALE_N``)::
 
     R = 128 + 127 * shear_x / TACTILE_SHEAR_FULL_SCALE_N     (x: along the pad, horizontal)
     G = 128 + 127 * shear_y / TACTILE_SHEAR_FULL_SCALE_N     (y: along the pad, vertical, up > 0)
@@ -29,11 +31,10 @@ import mujoco
 import numpy as np
 
 from graspstate.checks import check_number_fields
+from graspstate.domain import TACTILE_FULL_SCALE_N, TAXEL_GRID, pixels_to_tactile, tactile_to_pixels
 from graspstate.sim.scene import PAD_HALF_MM
 
-TACTILE_NORMAL_FULL_SCALE_N = 6.0
-TACTILE_SHEAR_FULL_SCALE_N = 1.0
-TAXEL_ROWS = TAXEL_COLS = 4
+TAXEL_ROWS, TAXEL_COLS = TAXEL_GRID
 SPREAD_SIGMA_TAXELS = 0.6  # Gaussian spread of a point load, in taxel pitches
 
 
@@ -87,8 +88,7 @@ class _SensorInstance:
         u = rng.random(shape)
         self.dead = u < model.dead_channel_prob
         self.stuck = (~self.dead) & (u < model.dead_channel_prob + model.stuck_channel_prob)
-        self.full_scale = np.broadcast_to(
-            np.array([TACTILE_SHEAR_FULL_SCALE_N, TACTILE_SHEAR_FULL_SCALE_N, TACTILE_NORMAL_FULL_SCALE_N]), shape)
+        self.full_scale = np.broadcast_to(np.array(TACTILE_FULL_SCALE_N), shape)
 
     def _finish(self, reading: np.ndarray) -> np.ndarray:
         m = self.model
@@ -179,20 +179,12 @@ class TaxelPad:
 
 def tactile_to_image(forces: np.ndarray) -> np.ndarray:
     """Taxel forces [..., 4, 4, 3] (N) -> the GSA tactile pixels (uint8, R, G, B = x, y, z)."""
-    f = np.asarray(forces, dtype=np.float64)
-    px = np.empty(f.shape)
-    px[..., :2] = 128.0 + 127.0 * f[..., :2] / TACTILE_SHEAR_FULL_SCALE_N
-    px[..., 2] = 255.0 * f[..., 2] / TACTILE_NORMAL_FULL_SCALE_N
-    return np.clip(np.rint(px), 0, 255).astype(np.uint8)
+    return tactile_to_pixels(forces, TACTILE_FULL_SCALE_N)
 
 
 def image_to_tactile(pixels: np.ndarray) -> np.ndarray:
     """Inverse of :func:`tactile_to_image` (up to rounding and clipping), in N."""
-    p = np.asarray(pixels, dtype=np.float32)
-    out = np.empty(p.shape, dtype=np.float32)
-    out[..., :2] = (p[..., :2] - 128.0) * TACTILE_SHEAR_FULL_SCALE_N / 127.0
-    out[..., 2] = p[..., 2] * TACTILE_NORMAL_FULL_SCALE_N / 255.0
-    return out
+    return pixels_to_tactile(pixels, TACTILE_FULL_SCALE_N)
 
 
 # ---------------------------------------------------------------- offscreen camera

@@ -21,6 +21,7 @@ import numpy as np
 import yaml
 
 from graspstate.data.layout import CaseName, CaseRecording
+from graspstate.domain import APPROPRIATE, CAMERA_HZ, EXCESSIVE, SLIDING, TACTILE_HZ
 from graspstate.sim.camera import check_view, draw_look, expose, nominal_look, write_textures
 from graspstate.sim.objects import ObjectSpec
 from graspstate.sim.scene import (
@@ -28,7 +29,6 @@ from graspstate.sim.scene import (
 )
 from graspstate.sim.sensors import TactileSensorModel, TaxelPad, WristCamera, tactile_to_image
 
-SLIDING, APPROPRIATE, EXCESSIVE = 0, 1, 2
 # TrialConfig fields that may be negative: the camera's fixed shift from its nominal pose
 SIGNED_FIELDS = frozenset({"camera_dx_mm", "camera_dy_mm", "camera_dz_mm", "camera_pitch_deg", "camera_roll_deg",
                            "camera_fov_deg"})
@@ -53,8 +53,8 @@ class TrialConfig:
     lift_mm: float = 20.0
     lift_speed_mm_s: float = 10.0
     hold_s: float = 0.2
-    camera_hz: float = 30.0
-    tactile_hz: float = 60.0
+    camera_hz: float = CAMERA_HZ
+    tactile_hz: float = TACTILE_HZ
     slip_threshold_mm: float = 3.0  # relative slip that makes a trial "sliding" (15 % of the lift)
     slip_speed_threshold_mm_s: float = 4.0  # instantaneous slip speed that makes a frame "sliding"
     # appearance randomisation per trial (scene.SceneVariation): the chance of random checker

@@ -7,6 +7,7 @@ from typing import Callable
 
 from torch import nn
 
+from graspstate.runs import CONFIG_FILE
 from graspstate.training.config import TrainConfig
 from graspstate.training.loop import RunData, Trainer, TrainResult
 
@@ -38,7 +39,7 @@ def resolve_config(config_path: Path | str | None, out: Path | str, resume: bool
     Flags left unset (``None``) do not override; the ``preset`` fills whatever neither names.
     """
     given = {k: v for k, v in overrides.items() if v is not None}
-    saved = Path(out) / "config.yaml"
+    saved = Path(out) / CONFIG_FILE
     if config_path is not None:
         return TrainConfig.from_yaml(config_path, **given)
     if resume and saved.is_file():

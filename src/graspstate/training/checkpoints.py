@@ -21,13 +21,10 @@ from typing import Any, Mapping
 import numpy as np
 import torch
 
-LAST_FILE, LAST_INFO, BEST_DIR = "last.pt", "last.json", "best"
+from graspstate.models.checkpoint import save_model
+from graspstate.runs import BEST_DIR, LAST_FILE, LAST_INFO, CheckpointMismatchError, check_model_config
 _UMASK = os.umask(0)
 os.umask(_UMASK)
-
-
-class CheckpointMismatchError(ValueError):
-    """A checkpoint was written for a different model or run configuration than the current one."""
 
 
 def atomic_write(path: Path, write) -> Path:
@@ -66,27 +63,6 @@ def restore_rng(state: Mapping[str, Any]) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
-def config_differences(saved: Mapping[str, Any], current: Mapping[str, Any]) -> list[str]:
-    """``key: saved -> current`` for every key whose value differs (missing keys included)."""
-    keys = sorted(set(saved) | set(current))
-    return [f"{k}: {saved.get(k, '<absent>')!r} -> {current.get(k, '<absent>')!r}"
-            for k in keys if saved.get(k, "<absent>") != current.get(k, "<absent>")]
-
-
-def check_model_config(saved: Mapping[str, Any], current: Mapping[str, Any], where: Path | str) -> None:
-    """Refuse to load weights written for another architecture, naming what differs."""
-    diffs = config_differences(_jsonable(saved), _jsonable(current))
-    if diffs:
-        raise CheckpointMismatchError(
-            f"{where}: checkpoint was written for a different model configuration ({'; '.join(diffs)})"
-        )
-
-
-def _jsonable(d: Mapping[str, Any]) -> dict:
-    """Tuples and lists compare equal after a JSON round trip, as they do once saved."""
-    return json.loads(json.dumps(dict(d), default=str))
-
-
 def save_last(folder: Path, state: dict[str, Any]) -> Path:
     """Write the resume state atomically, then its sidecar (epoch, step, done)."""
     folder = Path(folder)
@@ -114,8 +90,6 @@ def load_last(folder: Path, model_config: Mapping[str, Any]) -> dict[str, Any]:
 
 def save_best(folder: Path, model: torch.nn.Module) -> Path:
     """Write the model folder under a temporary name and swap it in place of ``best``."""
-    from graspstate.models.checkpoint import save_model
-
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     target = folder / BEST_DIR

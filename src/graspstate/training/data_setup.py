@@ -15,10 +15,9 @@ import numpy as np
 from torch import nn
 from torch.utils.data import Dataset, Subset
 
+from graspstate.runs import SPLIT_FILE, STATS_FILE
 from graspstate.training.config import ConfigError, TrainConfig
 from graspstate.training.loop import DatasetError, RunData, dataset_labels
-
-SPLIT_FILE, STATS_FILE = "split.json", "stats.json"
 
 
 def model_options(config: TrainConfig) -> dict[str, Any]:

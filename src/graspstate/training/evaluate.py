@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from torch import nn
 
+from graspstate.runs import CONFIG_FILE, load_best_model, read_run_config
 from graspstate.training import checkpoints as ckpt
 from graspstate.training.config import TrainConfig
 from graspstate.training.metrics import Metrics, plot_confusion
@@ -42,25 +43,9 @@ def model_cost(model: nn.Module, repeats: int = 20) -> ModelCost:
 
 
 def load_run_config(run: Path) -> TrainConfig:
-    path = Path(run) / "config.yaml"
-    if not path.is_file():
-        raise FileNotFoundError(f"{run}: not a training run folder (no config.yaml); expected the --out of 'graspstate train'")
-    return TrainConfig.from_yaml(path)
-
-
-def load_best_model(run: Path, config: TrainConfig) -> nn.Module:
-    """The run's best model; refuses a checkpoint built for another window length or image size."""
-    from graspstate.models.checkpoint import load_model
-
-    best = Path(run) / ckpt.BEST_DIR
-    if not best.is_dir():
-        raise FileNotFoundError(f"{best}: no best checkpoint (did training finish at least one epoch?)")
-    model = load_model(best)
-    expected = {"name": config.model, "seq_len": config.length, "image_size": config.image_size,
-                **config.model_config}
-    actual = {k: model.config.get(k, "<absent>") for k in expected}
-    ckpt.check_model_config(actual, expected, best)
-    return model
+    """The run's ``config.yaml`` as a validated :class:`TrainConfig`."""
+    read_run_config(run)  # a folder without config.yaml is not a run: the same error as every reader
+    return TrainConfig.from_yaml(Path(run) / CONFIG_FILE)
 
 
 def format_markdown(title: str, metrics: Metrics, cost: ModelCost | None, extra: dict[str, Any]) -> str:
@@ -96,7 +81,7 @@ def evaluate_run(run: Path | str, data: Path | str | None = None, split: str = "
     config = load_run_config(run)
     if data is not None:
         config = config.replace(data=str(data))
-    model = load_best_model(run, config)
+    model = load_best_model(run, config.to_dict())
     run_data = build_run_data(config, run_dir=run)
     dataset = getattr(run_data, split)
     if len(dataset) == 0:

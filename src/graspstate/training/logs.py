@@ -13,9 +13,9 @@ import json
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from graspstate.runs import METRICS_CSV, METRICS_JSONL
 from graspstate.training.checkpoints import atomic_write_text
 
-JSONL_NAME, CSV_NAME = "metrics.jsonl", "metrics.csv"
 
 
 def default_tensorboard_factory(log_dir: Path):
@@ -42,7 +42,7 @@ class MetricsLogger:
     def write(self, history: Sequence[dict[str, Any]]) -> None:
         if not self.enabled:
             return
-        atomic_write_text(self.out / JSONL_NAME, "".join(json.dumps(r) + "\n" for r in history))
+        atomic_write_text(self.out / METRICS_JSONL, "".join(json.dumps(r) + "\n" for r in history))
         columns: list[str] = []
         for record in history:
             columns += [k for k in record if k not in columns]
@@ -50,7 +50,7 @@ class MetricsLogger:
         writer = csv.DictWriter(buf, fieldnames=columns)
         writer.writeheader()
         writer.writerows(history)
-        atomic_write_text(self.out / CSV_NAME, buf.getvalue())
+        atomic_write_text(self.out / METRICS_CSV, buf.getvalue())
         if self._tb is not None:
             for record in history[self._tb_written:]:
                 for key, value in record.items():

@@ -25,8 +25,10 @@ from torch import nn
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, Sampler
 from tqdm.auto import tqdm
 
-from graspstate.data.layout import LABELS
-from graspstate.models.layers import xavier_init  # the paper's init: Xavier-uniform weights, zero biases
+from graspstate.domain import LABELS
+from graspstate.models.blocks import xavier_init  # the paper's init: Xavier-uniform weights, zero biases
+from graspstate.runs import BEST_DIR, CHECKPOINT_DIR, CONFIG_FILE, LAST_FILE, RESULT_FILE
+from graspstate.runs import CheckpointMismatchError, check_model_config, config_differences
 from graspstate.training import checkpoints as ckpt
 from graspstate.training.config import TrainConfig
 from graspstate.training.distributed import (
@@ -35,8 +37,6 @@ from graspstate.training.distributed import (
 from graspstate.training.logs import MetricsLogger, default_tensorboard_factory
 from graspstate.training.metrics import Metrics, compute_metrics, plot_confusion
 
-CHECKPOINT_DIR = "checkpoints"
-RESULT_NAME = "result.json"
 # Keys that may change between an interrupted run and its resumption.
 RESUMABLE_CHANGES = ("epochs", "patience", "data", "cache_dir", "num_workers", "device", "checkpoint_every_steps")
 
@@ -236,10 +236,10 @@ def score_dataset(model: nn.Module, ds: Dataset, batch_size: int, device: torch.
 
 def _check_resume_config(saved: dict[str, Any], config: TrainConfig, where: Path) -> None:
     current = config.to_dict()
-    diffs = ckpt.config_differences({k: v for k, v in saved.items() if k not in RESUMABLE_CHANGES},
+    diffs = config_differences({k: v for k, v in saved.items() if k not in RESUMABLE_CHANGES},
                                     {k: v for k, v in current.items() if k not in RESUMABLE_CHANGES})
     if diffs:
-        raise ckpt.CheckpointMismatchError(
+        raise CheckpointMismatchError(
             f"{where}: cannot resume with a different training configuration ({'; '.join(diffs)}); "
             f"only {', '.join(RESUMABLE_CHANGES)} may change")
 
@@ -286,7 +286,7 @@ class Trainer:
     # --------------------------------------------------------------------------- setup
 
     def _start(self, resume: bool) -> None:
-        last = self.ckpt_dir / ckpt.LAST_FILE
+        last = self.ckpt_dir / LAST_FILE
         if last.exists() and not resume:
             raise FileExistsError(f"{self.out}: the run folder already has a checkpoint ({last}); "
                                   "pass --resume to continue it or choose another --out")
@@ -302,7 +302,7 @@ class Trainer:
             ckpt.restore_rng(saved["rng"])
         if self.ctx.is_main:
             self.out.mkdir(parents=True, exist_ok=True)
-            ckpt.atomic_write_text(self.out / "config.yaml", self.config.to_yaml())
+            ckpt.atomic_write_text(self.out / CONFIG_FILE, self.config.to_yaml())
             if self.data.split is not None:
                 self.data.split.save(self.out / "split.json")
             if self.data.stats is not None:
@@ -395,15 +395,15 @@ class Trainer:
             return None
         from graspstate.models.checkpoint import load_model
 
-        best = load_model(self.out / ckpt.BEST_DIR)
-        ckpt.check_model_config(best.config, self.model.config, self.out / ckpt.BEST_DIR)
+        best = load_model(self.out / BEST_DIR)
+        check_model_config(best.config, self.model.config, self.out / BEST_DIR)
         self.model.load_state_dict(best.state_dict())
         test = score_dataset(self.model, self.data.test, 2 * self.config.batch_size, self.device, self.amp,
                              self.progress, "test", self.config.num_workers)
         result = {"best_epoch": self.state.best_epoch, "best_val_f1": self.state.best_f1,
                   "epochs_run": self.state.epoch, "world_size": self.ctx.world_size,
                   "device": str(self.device), "test": test.to_dict()}
-        ckpt.atomic_write_text(self.out / RESULT_NAME, json.dumps(result, indent=2) + "\n")
+        ckpt.atomic_write_text(self.out / RESULT_FILE, json.dumps(result, indent=2) + "\n")
         plot_confusion(np.array(test.confusion), self.out / "confusion_test.png",
                        title=f"{self.config.model} test (best epoch {self.state.best_epoch})")
         return test

@@ -14,7 +14,7 @@ from typing import Sequence
 
 import numpy as np
 
-from graspstate.data.layout import LABELS
+from graspstate.domain import LABELS
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from graspstate.domain import PAPER_SIZES_M
+from graspstate.runs import CONFIG_FILE, RESULT_FILE
 from graspstate.training import checkpoints as ckpt
 from graspstate.training.config import ConfigError, TrainConfig
 
@@ -36,23 +38,27 @@ class TableSpec:
     paper: dict[str, tuple[float, ...]]  # precision / recall / f1 / size, one value per setting
 
 
-# DESIGN.md section 4 (the paper's Tables II-V). Size is millions of parameters; Table II prints
-# "78.53 ... 78.54" for the whole row.
+def _paper_sizes(option: str, settings: tuple[Any, ...]) -> tuple[float, ...]:
+    """The paper's Size (M) row of one table, from the one table in ``domain``."""
+    return tuple(PAPER_SIZES_M[option][s] for s in settings)
+
+
+# DESIGN.md section 4 (the paper's Tables II-V). Size is millions of parameters.
 TABLES: dict[str, TableSpec] = {
     "length": TableSpec("length", "Table II: sequence length", "length", (3, 4, 5, 6, 7, 8), 5, {
         "precision": (75.78, 95.21, 99.97, 99.80, 90.27, 90.13),
         "recall": (67.27, 95.49, 99.98, 99.74, 88.81, 79.91),
         "f1": (67.42, 95.08, 99.98, 99.77, 88.79, 79.83),
-        "size": (78.53, 78.53, 78.53, 78.54, 78.54, 78.54)}),
+        "size": _paper_sizes("seq_len", (3, 4, 5, 6, 7, 8))}),
     "interval": TableSpec("interval", "Table III: frame interval", "interval", (1, 2, 3), 1, {
         "precision": (99.97, 98.03, 85.62), "recall": (99.98, 98.50, 85.50),
-        "f1": (99.98, 98.23, 83.80), "size": (78.53, 78.53, 78.53)}),
+        "f1": (99.98, 98.23, 83.80), "size": _paper_sizes("interval", (1, 2, 3))}),
     "image-size": TableSpec("image-size", "Table IV: image size", "image_size", (32, 64, 112, 224, 512), 112, {
         "precision": (76.78, 90.01, 99.97, 89.36, 73.44), "recall": (66.68, 80.05, 99.98, 89.12, 69.86),
-        "f1": (66.48, 80.44, 99.98, 87.21, 62.23), "size": (55.53, 64.37, 78.53, 92.69, 106.84)}),
+        "f1": (66.48, 80.44, 99.98, 87.21, 62.23), "size": _paper_sizes("image_size", (32, 64, 112, 224, 512))}),
     "modality": TableSpec("modality", "Table V: modality", "modality", ("tactile", "visual", "fusion"), "fusion", {
         "precision": (70.30, 79.74, 99.97), "recall": (72.36, 79.77, 99.98),
-        "f1": (67.11, 79.27, 99.98), "size": (0.01, 78.52, 78.53)}),
+        "f1": (67.11, 79.27, 99.98), "size": _paper_sizes("modality", ("tactile", "visual", "fusion"))}),
 }
 ROWS = (("Precision", "precision"), ("Recall", "recall"), ("F1", "f1"), ("Size", "size"))
 
@@ -157,9 +163,9 @@ def _column_head(table: TableSpec, column: dict[str, Any]) -> str:
 
 def run_setting(config: TrainConfig, run_dir: Path, train_fn: Callable[..., Any], progress: bool) -> dict[str, Any]:
     """Train one column (or reuse a finished run of the same config) and read its test figures."""
-    result_path = run_dir / "result.json"
-    if result_path.is_file() and (run_dir / "config.yaml").is_file():
-        if TrainConfig.from_yaml(run_dir / "config.yaml") == config:
+    result_path = run_dir / RESULT_FILE
+    if result_path.is_file() and (run_dir / CONFIG_FILE).is_file():
+        if TrainConfig.from_yaml(run_dir / CONFIG_FILE) == config:
             return json.loads(result_path.read_text())
         shutil.rmtree(run_dir)  # an older run with other settings: start this column afresh
     elif run_dir.exists():

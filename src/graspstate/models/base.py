@@ -1,4 +1,4 @@
-"""Blocks shared by the model families: the common config, input checks, shape-tracked 3D stacks.
+"""The contract every model family shares: the common config, its checks and the base module.
 
 Every model maps ``visual [N, 3, m, H, W]`` and ``tactile [N, 3, 2m, 4, 4]`` to logits ``[N, C]``.
 The shared base class owns that contract (shape checks, modality handling, ``model.config``) so
@@ -8,20 +8,15 @@ that each family only writes its branches.
 from __future__ import annotations
 
 import dataclasses
-from collections import OrderedDict
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar, Iterator, Sequence
+from typing import Any, ClassVar, Sequence
 
 import torch
+import yaml
 from torch import nn
-from torch.utils.flop_counter import conv_flop_count, register_flop_formula
 
-MODALITIES = ("fusion", "visual", "tactile")
-INPUT_CHANNELS = 3  # RGB for the camera, (x, y, z) for the taxels
-TACTILE_GRID = 4  # the XELA pad is 4 x 4 taxels
-TACTILE_RATE_FACTOR = 2  # tactile runs at twice the camera rate, so 2m tactile frames per window
+from graspstate.domain import INPUT_CHANNELS, MODALITIES, TACTILE_PER_VISUAL, TAXEL_GRID
 
 
 @dataclass
@@ -64,7 +59,7 @@ class ModelConfig:
 
     @property
     def tactile_len(self) -> int:
-        return TACTILE_RATE_FACTOR * self.seq_len
+        return TACTILE_PER_VISUAL * self.seq_len
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -82,8 +77,6 @@ class ModelConfig:
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> "ModelConfig":
-        import yaml
-
         path = Path(path)
         values = yaml.safe_load(path.read_text()) or {}
         if not isinstance(values, dict):
@@ -119,7 +112,7 @@ class GraspStateModel(nn.Module):
 
     def tactile_shape(self) -> tuple[int, int, int, int]:
         """Per-sample tactile shape (axes, frames, rows, columns)."""
-        return (INPUT_CHANNELS, self.cfg.tactile_len, TACTILE_GRID, TACTILE_GRID)
+        return (INPUT_CHANNELS, self.cfg.tactile_len, *TAXEL_GRID)
 
     def example_inputs(
         self, batch_size: int = 1, device: torch.device | str | None = None, generator: torch.Generator | None = None
@@ -169,162 +162,8 @@ def _module_device(module: nn.Module) -> torch.device:
     return torch.device("cpu")
 
 
-@register_flop_formula(torch.ops.aten.mkldnn_convolution)
-def _mkldnn_conv_flop(x_shape, w_shape, _bias, _padding, _stride, _dilation, _groups, out_shape=None, **kwargs) -> int:
-    """Let PyTorch's FLOP counter see the oneDNN convolutions ``Conv3d`` calls directly on CPU."""
-    return conv_flop_count(x_shape, w_shape, out_shape, transposed=False)
-
-
-_ONEDNN_CONV = True
-
-
-@contextmanager
-def onednn_conv(enabled: bool) -> Iterator[None]:
-    """Switch ``Conv3d``'s direct oneDNN path on or off (to benchmark against PyTorch's own choice)."""
-    global _ONEDNN_CONV
-    previous, _ONEDNN_CONV = _ONEDNN_CONV, enabled
-    try:
-        yield
-    finally:
-        _ONEDNN_CONV = previous
-
-
-class Conv3d(nn.Conv3d):
-    """``nn.Conv3d`` that always takes oneDNN's kernels for float32 inference on CPU.
-
-    PyTorch's dispatcher sends 3x3x3 convolutions of a single small sample to its unfold+GEMM
-    fallback (``slow_conv3d``), which on this project's CPUs runs C3D-VTFN at batch 1 about 4x
-    slower than oneDNN does. Only inference takes the direct path (training batches already get
-    oneDNN from the dispatcher, with its tested backward); other devices, dtypes and exporters
-    (ONNX tracing) see a plain ``nn.Conv3d``. Same weights, same maths. The weight is kept
-    channels-last, the layout oneDNN computes in, so it is not copied on every call.
-    """
-
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self.weight.data = self.weight.data.contiguous(memory_format=torch.channels_last_3d)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if (
-            _ONEDNN_CONV
-            and x.device.type == "cpu"
-            and x.dtype == torch.float32
-            and self.padding_mode == "zeros"
-            and not isinstance(self.padding, str)
-            and not (torch.is_grad_enabled() and (x.requires_grad or self.weight.requires_grad))
-            and not torch.jit.is_tracing()
-            and not torch.jit.is_scripting()
-            and not torch.compiler.is_compiling()
-        ):
-            return torch.mkldnn_convolution(x, self.weight, self.bias, self.padding, self.stride, self.dilation, self.groups)
-        return super().forward(x)
-
-
-def channels_last(x: torch.Tensor) -> torch.Tensor:
-    """``x`` in channels-last-3d layout (oneDNN's and cuDNN's fast path); unchanged while exporting."""
-    if torch.jit.is_tracing() or torch.jit.is_scripting():
-        return x  # ONNX has no memory formats; the layout does not change the maths
-    return x.contiguous(memory_format=torch.channels_last_3d)
-
-
-def _out_size(size: int, kernel: int, stride: int, padding: int) -> int:
-    return (size + 2 * padding - kernel) // stride + 1
-
-
-def _triple(value: int | Sequence[int]) -> tuple[int, int, int]:
-    if isinstance(value, int):
-        return (value, value, value)
-    t = tuple(value)
-    if len(t) != 3:
-        raise ValueError(f"expected an int or 3 ints (frames, height, width), received {value!r}")
-    return t  # type: ignore[return-value]
-
-
-class Conv3dStack:
-    """Builds an ``nn.Sequential`` of named 3D layers while tracking the feature shape (C, T, H, W).
-
-    Tracking the shape at build time lets a head size itself from the real feature shape (fc1 of
-    C3D-VTFN at any image size) and lets a pool skip an axis that is already 1 long: halving one
-    frame is impossible, and short windows (m = 3) would otherwise end with zero frames.
-    """
-
-    def __init__(self, in_shape: tuple[int, int, int, int], source: str) -> None:
-        self.shape = tuple(in_shape)
-        self.source = source
-        self._layers: OrderedDict[str, nn.Module] = OrderedDict()
-
-    def conv(
-        self,
-        name: str,
-        out_channels: int,
-        kernel: int | Sequence[int] = 3,
-        padding: int | Sequence[int] = 1,
-        stride: int | Sequence[int] = 1,
-        batch_norm: bool = False,
-    ) -> "Conv3dStack":
-        k, p, s = _triple(kernel), _triple(padding), _triple(stride)
-        channels, *sizes = self.shape
-        self._layers[name] = Conv3d(channels, out_channels, k, stride=s, padding=p, bias=not batch_norm)
-        if batch_norm:
-            self._layers[f"{name}_bn"] = nn.BatchNorm3d(out_channels)
-        self._layers[f"{name}_relu"] = nn.ReLU(inplace=True)
-        sizes = [_out_size(n, k[i], s[i], p[i]) for i, n in enumerate(sizes)]
-        self._set_shape((out_channels, *sizes), name)
-        return self
-
-    def pool(
-        self, name: str, kernel: int | Sequence[int], stride: int | Sequence[int] | None = None, padding: int | Sequence[int] = 0
-    ) -> "Conv3dStack":
-        k, p = list(_triple(kernel)), list(_triple(padding))
-        s = list(_triple(stride if stride is not None else kernel))
-        channels, *sizes = self.shape
-        for axis, size in enumerate(sizes):
-            if size + 2 * p[axis] < k[axis]:  # nothing left to pool on this axis: keep it as it is
-                k[axis], s[axis], p[axis] = 1, 1, 0
-        self._layers[name] = nn.MaxPool3d(tuple(k), stride=tuple(s), padding=tuple(p))
-        sizes = [_out_size(n, k[i], s[i], p[i]) for i, n in enumerate(sizes)]
-        self._set_shape((channels, *sizes), name)
-        return self
-
-    def _set_shape(self, shape: tuple[int, ...], layer: str) -> None:
-        if min(shape) < 1:
-            raise ValueError(f"{self.source}: layer {layer} would output shape {list(shape)}; the input is too small")
-        self.shape = shape
-
-    @property
-    def numel(self) -> int:
-        n = 1
-        for s in self.shape:
-            n *= s
-        return n
-
-    def build(self) -> nn.Sequential:
-        return nn.Sequential(self._layers)
-
-
-def mlp(sizes: Sequence[int], dropout: float = 0.0, final_activation: bool = True) -> nn.Sequential:
-    """Linear layers of the given widths with ReLU (and dropout) after each hidden one."""
-    layers: OrderedDict[str, nn.Module] = OrderedDict()
-    count = len(sizes) - 1
-    for i in range(count):
-        layers[f"fc{i}"] = nn.Linear(sizes[i], sizes[i + 1])
-        if i < count - 1 or final_activation:
-            layers[f"relu{i}"] = nn.ReLU(inplace=True)
-            if dropout > 0:
-                layers[f"dropout{i}"] = nn.Dropout(dropout)
-    return nn.Sequential(layers)
-
-
-def xavier_init(module: nn.Module) -> None:
-    """Xavier-uniform weights and zero biases for every conv and linear layer (the paper's choice)."""
-    for m in module.modules():
-        if isinstance(m, (nn.Conv2d, nn.Conv3d, nn.Linear)):
-            nn.init.xavier_uniform_(m.weight)
-            if m.bias is not None:
-                nn.init.zeros_(m.bias)
-
-
 def check_probability(cfg: ModelConfig, field: str, allow_one: bool = False) -> None:
+    """``cfg.<field>`` must be a probability in [0, 1) (or [0, 1] with ``allow_one``)."""
     value = getattr(cfg, field)
     number = isinstance(value, (int, float)) and not isinstance(value, bool)
     if not number or not (0.0 <= value and (value <= 1.0 if allow_one else value < 1.0)):
@@ -332,11 +171,8 @@ def check_probability(cfg: ModelConfig, field: str, allow_one: bool = False) -> 
         raise ValueError(f"{type(cfg).__name__}.{field}: expected a probability in {interval}, received {value!r}")
 
 
-def check_dropout(cfg: ModelConfig, value: float) -> None:
-    check_probability(cfg, "dropout")
-
-
 def check_positive_int(cfg: ModelConfig, field: str) -> None:
+    """``cfg.<field>`` must be an integer >= 1."""
     value = getattr(cfg, field)
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ValueError(f"{type(cfg).__name__}.{field}: expected a positive integer, received {value!r}")

@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from graspstate.cli import main
-from graspstate.control.demo import DemoConfig, choose_objects, run_demo, simulate_cached
+from graspstate.app.demo import DemoConfig, choose_objects, run_demo, simulate_cached
 
 TINY = dict(train_objects=2, val_objects=1, held_out=("tofu_box",), trials_per_object=3, image_size=16, workers=1,
             trial={"lift_mm": 6.0, "hold_s": 0.1}, model_width=4, epochs=1, batch_size=32,

@@ -15,7 +15,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from graspstate.control.experiments import summary_markdown
-from graspstate.data.layout import LABELS
+from graspstate.domain import LABELS
 
 
 def _pyplot():

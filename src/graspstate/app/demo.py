@@ -28,10 +28,18 @@ from typing import Any
 
 import yaml
 
-from graspstate.control.experiments import DEFAULT_CONTROLLERS, STARTS, ExperimentConfig
+from graspstate.app.report import write_report
+from graspstate.control.experiments import DEFAULT_CONTROLLERS, STARTS, ExperimentConfig, run_batch
 from graspstate.control.policies import list_controllers
-
-MODALITIES = ("fusion", "visual", "tactile")
+from graspstate.domain import MODALITIES
+from graspstate.runs import load_run
+from graspstate.sim.generate import GenerateOptions, simulate
+from graspstate.sim.objects import load_catalogue
+from graspstate.sim.trial import TrialConfig
+from graspstate.training.api import train
+from graspstate.training.checkpoints import atomic_write_text
+from graspstate.training.config import TrainConfig
+from graspstate.training.evaluate import evaluate_run
 # TrialConfig settings of the demo's simulated trials (``DemoConfig.trial`` overrides them): random
 # checker colours on every trial and +-10 % depth/height, so the visual model cannot tell the 13
 # training objects apart by their look and has to read squeeze and slip (held-out visual-only F1
@@ -115,8 +123,6 @@ class DemoConfig:
         if not 0 < self.data_fraction <= 1:
             raise ValueError(f"DemoConfig.data_fraction must be in (0, 1], got {self.data_fraction!r}")
         self.trial_config()  # unknown or bad trial / control / augment settings fail here, before any work
-        from graspstate.training.config import TrainConfig
-
         TrainConfig(augment=self.augment)
         self.experiment_config()
 
@@ -139,9 +145,7 @@ class DemoConfig:
             raise ValueError(f"{path}: expected a mapping of DemoConfig keys, got {type(values).__name__}")
         return cls.from_dict({**values, **overrides}, source=str(path))
 
-    def trial_config(self):
-        from graspstate.sim.trial import TrialConfig
-
+    def trial_config(self) -> TrialConfig:
         known = {f.name for f in fields(TrialConfig)}
         unknown = sorted(set(self.trial) - known)
         if unknown:
@@ -183,8 +187,6 @@ class _Stages:
 
 def choose_objects(config: DemoConfig) -> tuple[list[str], list[str]]:
     """(all simulated objects, held-out objects): held-out first, then the first training objects."""
-    from graspstate.sim.objects import load_catalogue
-
     catalogue = load_catalogue()
     held = list(config.held_out if config.held_out is not None else catalogue.held_out)
     for name in held:
@@ -198,9 +200,6 @@ def choose_objects(config: DemoConfig) -> tuple[list[str], list[str]]:
 
 def simulate_cached(config: DemoConfig, objects: list[str], held: list[str]) -> tuple[Path, bool]:
     """The simulated dataset for ``config``: reused when its stamp matches, else generated (resumably)."""
-    from graspstate.sim.generate import GenerateOptions, simulate
-    from graspstate.training.checkpoints import atomic_write_text
-
     key = config.data_key(objects, held)
     digest = hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:10]
     root = Path(config.data_cache or Path(config.out) / "data") / f"sim-{digest}"
@@ -216,10 +215,6 @@ def simulate_cached(config: DemoConfig, objects: list[str], held: list[str]) -> 
 
 def train_variant(config: DemoConfig, data: Path, held: list[str], modality: str) -> dict[str, Any]:
     """Train one modality variant into ``<out>/runs/<model>_<modality>`` and evaluate it on held-out objects."""
-    from graspstate.training.api import train
-    from graspstate.training.config import TrainConfig
-    from graspstate.training.evaluate import evaluate_run
-
     tc = TrainConfig.from_dict({
         "model": config.model,
         "model_config": {**config.model_options, "width": config.model_width, "modality": modality},
@@ -252,9 +247,6 @@ def closed_loop_variant(config: DemoConfig, variants: list[dict]) -> tuple[dict,
 
 def run_demo(config: DemoConfig = DemoConfig()) -> Path:
     """The whole main job; returns the report's path."""
-    from graspstate.control.experiments import load_run, run_batch
-    from graspstate.control.report import write_report
-
     stages = _Stages(4)
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
