@@ -175,7 +175,10 @@ def _add_train(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="run folder (checkpoints, logs, split, stats)")
     p.add_argument("--config", help="YAML file of TrainConfig keys; flags override it")
     p.add_argument("--preset", choices=("default", "paper"),
-                   help="paper: the paper's values verbatim (Adam lr 1e-7, batch 8); default: lr 1e-4")
+                   help="paper: the paper's values verbatim (Adam lr 1e-7, batch 8, the reference's per-object "
+                        "start offsets); default: lr 1e-4, no offset")
+    p.add_argument("--interval-mode", choices=("window-step", "frame-step"),
+                   help="what --interval steps: window starts (the reference's reading, default) or frames in a window")
     p.add_argument("--resume", action="store_true", help="continue from the run's 'last' checkpoint")
     for flag, kind in (("--epochs", int), ("--batch-size", int), ("--lr", float), ("--seed", int),
                        ("--length", int), ("--interval", int), ("--image-size", int), ("--num-workers", int),
@@ -193,7 +196,8 @@ def _add_train(p: argparse.ArgumentParser) -> None:
 def _train(args) -> int:
     from graspstate.training.api import resolve_config, train
 
-    keys = ("data", "model", "preset", "epochs", "batch_size", "lr", "seed", "length", "interval", "image_size",
+    keys = ("data", "model", "preset", "epochs", "batch_size", "lr", "seed", "length", "interval", "interval_mode",
+            "image_size",
             "num_workers", "patience", "checkpoint_every_steps", "data_fraction", "device", "cache_dir", "test_objects")
     config = resolve_config(args.config, args.out, args.resume, **{k: getattr(args, k) for k in keys})
     result = train(config, args.out, resume=args.resume, progress=not args.no_progress)

@@ -78,8 +78,11 @@ def read_run_config(run: Path | str) -> dict[str, Any]:
 
 
 def run_window(config: Mapping[str, Any]) -> WindowSpec:
-    """The window a run was trained on (``length`` visual frames, every ``interval``-th)."""
-    return WindowSpec(config["length"], config["interval"])
+    """The window a run was trained on (``length`` visual frames, ``interval`` read as ``interval_mode``).
+
+    Runs from before ``interval_mode`` existed spaced frames inside the window ("frame-step").
+    """
+    return WindowSpec(config["length"], config["interval"], config.get("interval_mode", "frame-step"))
 
 
 def expected_model_config(config: Mapping[str, Any]) -> dict[str, Any]:

@@ -40,7 +40,7 @@ def _stream_case(assessor, recording):
 
 def test_recorded_trial_streams_into_the_loaders_exact_tensors(tmp_path):
     root = write_tiny_dataset(tmp_path / "gsa", objects=("appbox",), cases_per_label=1, n_visual=14, image_size=24)
-    spec = WindowSpec(length=3, interval=2)
+    spec = WindowSpec(length=3, interval=2, interval_mode="frame-step")
     stats = ChannelStats((0.4, 0.5, 0.3), (0.2, 0.25, 0.3), (0.45, 0.4, 0.35), (0.1, 0.12, 0.2))
     ds = GSAWindowDataset(root, ["appbox"], spec, image_size=16, stats=stats, progress=False)
     torch.manual_seed(0)

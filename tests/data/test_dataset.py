@@ -44,9 +44,9 @@ def test_shapes_dtype_labels(tiny):
 @pytest.mark.parametrize("length,interval", [(3, 1), (4, 2), (3, 3)])
 def test_window_frames_are_the_aligned_frames(tiny, length, interval):
     """Every window holds exactly the frames windows.case_windows names, in order."""
-    ds = GSAWindowDataset(tiny, ["baisui"], WindowSpec(length, interval), image_size=32)
+    ds = GSAWindowDataset(tiny, ["baisui"], WindowSpec(length, interval, "frame-step"), image_size=32)
     rec = read_case(tiny / "baisui" / ds.case_keys[0].split("/")[1])
-    found = case_windows(rec.visual_times, rec.tactile_times, WindowSpec(length, interval))
+    found = case_windows(rec.visual_times, rec.tactile_times, WindowSpec(length, interval, "frame-step"))
     k0 = np.flatnonzero(ds.window_case == 0)
     assert len(k0) == len(found) == 12 - length * interval
     for w, k in enumerate(k0):

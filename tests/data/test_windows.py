@@ -18,6 +18,7 @@ from graspstate.data.windows import (
 # are 2i .. 2j-1.
 VT = np.arange(30) * 100.0
 TT = np.arange(60) * 50.0 + 25.0
+FRAME_STEP = "frame-step"  # frames s apart inside a window; the default steps window starts instead
 
 
 def brute_force(vt, tt, start, m, s):
@@ -34,7 +35,7 @@ def brute_force(vt, tt, start, m, s):
 @pytest.mark.parametrize("length", [3, 4, 5, 6, 7, 8])
 @pytest.mark.parametrize("interval", [1, 2, 3])
 def test_counts_and_indices_match_hand_computation(length, interval):
-    found = case_windows(VT, TT, WindowSpec(length, interval))
+    found = case_windows(VT, TT, WindowSpec(length, interval, FRAME_STEP))
     # every start i with i + m*s <= 29 is complete: 30 - m*s windows, none skipped
     assert len(found) == 30 - length * interval
     assert found.skipped == 0
@@ -45,7 +46,7 @@ def test_counts_and_indices_match_hand_computation(length, interval):
 
 
 def test_specific_window_interval_two():
-    found = case_windows(VT, TT, WindowSpec(length=3, interval=2))
+    found = case_windows(VT, TT, WindowSpec(length=3, interval=2, interval_mode=FRAME_STEP))
     assert list(found.starts) == list(range(24))
     assert found.visual[4].tolist() == [4, 6, 8]
     # camera 4 (400 ms) to camera 10 (1000 ms): tactile 8..19, every 2nd -> 8, 10, ..., 18
@@ -53,9 +54,23 @@ def test_specific_window_interval_two():
 
 
 def test_specific_window_interval_three():
-    found = case_windows(VT, TT, WindowSpec(length=4, interval=3))
+    found = case_windows(VT, TT, WindowSpec(length=4, interval=3, interval_mode=FRAME_STEP))
     assert found.visual[1].tolist() == [1, 4, 7, 10]
     assert found.tactile[1].tolist() == [2, 5, 8, 11, 14, 17, 20, 23]
+
+
+@pytest.mark.parametrize("interval", [1, 2, 3])
+def test_window_step_reading_steps_starts_and_keeps_frames_consecutive(interval):
+    """The reference loader's reading (the default): ``range(offset, ..., s)`` over consecutive windows."""
+    found = case_windows(VT, TT, WindowSpec(length=5, interval=interval), start_offset=4)
+    every = case_windows(VT, TT, WindowSpec(length=5), start_offset=4)
+    assert list(found.starts) == list(range(4, 30 - 5, interval))
+    assert np.array_equal(found.visual, every.visual[::interval])
+    assert np.array_equal(found.tactile, every.tactile[::interval])
+    assert all(np.all(np.diff(v) == 1) for v in found.visual)
+    spec = WindowSpec(length=5, interval=interval)
+    assert (spec.frame_step, spec.start_step, spec.span) == (1, interval, 5)
+    assert WindowSpec.from_dict(spec.to_dict()) == spec
 
 
 def test_matches_literal_rule_on_irregular_real_like_rates():
@@ -64,7 +79,7 @@ def test_matches_literal_rule_on_irregular_real_like_rates():
     tt = np.cumsum(rng.uniform(12, 18, 95))  # ~66 Hz XELA pad like the real CSVs
     for m in (3, 5, 8):
         for s in (1, 2, 3):
-            spec = WindowSpec(m, s)
+            spec = WindowSpec(m, s, FRAME_STEP)
             found = case_windows(vt, tt, spec)
             expected, skipped = [], 0
             for i in range(len(vt) - m * s):
@@ -109,7 +124,7 @@ def test_resolve_offset():
 
 
 def test_single_window_is_the_same_code_path():
-    spec = WindowSpec(5, 2)
+    spec = WindowSpec(5, 2, FRAME_STEP)
     allw = case_windows(VT, TT, spec)
     for w, i in enumerate(allw.starts):
         v, t = window_at(VT, TT, int(i), spec)
@@ -133,6 +148,8 @@ def test_spec_validation(bad):
         WindowSpec(length=bad)
     with pytest.raises(ValueError, match="interval"):
         WindowSpec(interval=bad)
+    with pytest.raises(ValueError, match="interval_mode"):
+        WindowSpec(interval_mode="every")
 
 
 def test_spec_dict_round_trip():

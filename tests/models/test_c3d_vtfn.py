@@ -13,8 +13,9 @@ from graspstate.models.conv import Conv3d
 from graspstate.models.profile import count_parameters, count_parameters_of
 
 # Table I at 112x112 / 5 frames, counted by hand: visual convs 27,655,936 + fc1 33,558,528 +
-# fc2 16,781,312 + tactile 7,808 + fc3 528,512 + fc4 387.
-TABLE_I_FUSION = 78_532_483
+# fc2 16,781,312 + tactile convs 5,696 + fc3 528,512 + fc4 387 (the reference: no tactile FCs).
+TABLE_I_FUSION = 78_530_371
+TACTILE_FCS = 2 * (32 * 32 + 32)  # the text's two 32-wide tactile FC layers (tactile_fc=True)
 
 
 def _meta(**config) -> torch.nn.Module:
@@ -22,8 +23,13 @@ def _meta(**config) -> torch.nn.Module:
         return create_model("c3d_vtfn", **config)
 
 
+def _convs(features: torch.nn.Module) -> list[torch.nn.Conv3d]:
+    return [m for m in features if isinstance(m, torch.nn.Conv3d)]
+
+
 def test_fusion_parameter_count_is_table_i():
     assert count_parameters_of("c3d_vtfn") == TABLE_I_FUSION
+    assert count_parameters_of("c3d_vtfn", tactile_fc=True) == TABLE_I_FUSION + TACTILE_FCS
 
 
 @pytest.mark.parametrize("modality, paper_millions", [("fusion", 78.53), ("visual", 78.52), ("tactile", 0.01)])
@@ -33,15 +39,15 @@ def test_modality_sizes_match_table_v(modality, paper_millions):
 
 def test_layers_are_table_i():
     model = _meta()
-    convs = [m for m in model.visual.features if isinstance(m, torch.nn.Conv3d)]
+    convs = _convs(model.visual.features)
     assert [c.out_channels for c in convs] == [64, 128, 256, 256, 512, 512, 512, 512]
     assert all(c.kernel_size == (3, 3, 3) and c.padding == (1, 1, 1) for c in convs)
     pools = [m for m in model.visual.features if isinstance(m, torch.nn.MaxPool3d)]
     assert [p.kernel_size for p in pools] == [(1, 2, 2), (2, 2, 2), (2, 2, 2), (1, 2, 2), (1, 2, 2)]
-    assert pools[-1].padding == (0, 1, 1)
+    assert pools[-1].padding == (0, 1, 1)  # Table I prints (1,0,0); 7x7 -> 4x4 needs (0,1,1)
     assert model.visual.feature_shape == (512, 1, 4, 4)  # Table I: pool5 output 4x4x1x512
     assert model.visual.fc.fc0.in_features == 8192 and model.visual.fc.fc1.out_features == 4096
-    tactile_convs = [m for m in model.tactile.features if isinstance(m, torch.nn.Conv3d)]
+    tactile_convs = _convs(model.tactile.features)
     assert [c.out_channels for c in tactile_convs] == [8, 16, 32]
     assert tactile_convs[-1].kernel_size == (3, 1, 1)
     assert model.tactile.feature_shape == (32, 1, 1, 1)
@@ -49,34 +55,71 @@ def test_layers_are_table_i():
     assert (model.fc4.in_features, model.fc4.out_features) == (128, 3)
 
 
-def _pool5_side(image_size: int) -> int:
-    side = image_size
-    for _ in range(4):  # pool1..pool4 halve
-        side //= 2
-    return (side + 2 - 2) // 2 + 1  # pool5: kernel 2, stride 2, padding 1
+def test_both_architectures_are_one_network_at_the_default():
+    paper, table1 = _meta().state_dict(), _meta(architecture="table1").state_dict()
+    assert {k: v.shape for k, v in paper.items()} == {k: v.shape for k, v in table1.items()}
 
 
-@pytest.mark.parametrize("image_size", [32, 64, 112, 224, 512])
-def test_fc1_input_follows_the_real_feature_shape(image_size):
+# Table IV (image size, 5 frames) and Table II (visual length m, tactile 2m, 112 px), as printed.
+TABLE_IV = {32: 55.53, 64: 64.37, 112: 78.53, 224: 92.69, 512: 106.84}
+TABLE_II = {3: 78.53, 4: 78.53, 5: 78.53, 6: 78.54, 7: 78.54, 8: 78.54}
+
+
+@pytest.mark.parametrize("image_size", sorted(TABLE_IV))
+def test_table_iv_sizes(image_size):
     model = _meta(image_size=image_size)
-    side = _pool5_side(image_size)
-    assert model.visual.feature_shape == (512, 1, side, side)
-    assert model.visual.fc.fc0.in_features == 512 * side * side
-    expected = TABLE_I_FUSION + (512 * side * side - 8192) * 4096
-    assert count_parameters(model) == expected
+    assert round(count_parameters(model) / 1e6, 2) == TABLE_IV[image_size]
+    assert model.visual.feature_shape == (512, 1, 4, 4)  # fc1 stays at 8,192 inputs
     visual, tactile = model.example_inputs(2)
     assert model(visual, tactile).shape == (2, 3)
 
 
-@pytest.mark.parametrize("seq_len", [3, 4, 5, 6, 7, 8])
-def test_sequence_lengths_run_with_twice_as_many_tactile_frames(seq_len):
+@pytest.mark.parametrize("seq_len", sorted(TABLE_II))
+def test_table_ii_sizes(seq_len):
     model = _meta(seq_len=seq_len)
+    assert round(count_parameters(model) / 1e6, 2) == TABLE_II[seq_len]
     visual, tactile = model.example_inputs(2)
     assert tactile.shape[2] == 2 * seq_len
     assert model(visual, tactile).shape == (2, 3)
-    frames = 2 if seq_len == 8 else 1  # 8 frames survive pool2 and pool3 as 2; fewer end as 1
-    assert model.visual.feature_shape == (512, frames, 4, 4)
-    assert model.tactile.feature_shape == (32, frames, 1, 1)
+    assert model.visual.feature_shape == (512, 1, 4, 4)
+    # the reference's tactile branch: no conv8 below 8 frames, a 64-channel conv9 from 12
+    widths = {6: [8, 16], 8: [8, 16, 32], 10: [8, 16, 32]}.get(2 * seq_len, [8, 16, 32, 64])
+    assert [c.out_channels for c in _convs(model.tactile.features)] == widths
+    assert model.tactile.feature_shape == (widths[-1], 1, 1, 1)
+    assert model.fc3.in_features == 4096 + widths[-1]
+
+
+def test_size_variants_add_and_remove_blocks_like_the_reference():
+    small = _meta(image_size=32)  # three blocks; conv3b widens to 512
+    assert [c.out_channels for c in _convs(small.visual.features)] == [64, 128, 256, 512]
+    large = _meta(image_size=224)  # six blocks; the pool that meets 7x7 pads
+    assert [c.out_channels for c in _convs(large.visual.features)] == [64, 128, 256, 256] + [512] * 6
+    pools = [m for m in large.visual.features if isinstance(m, torch.nn.MaxPool3d)]
+    assert [p.padding for p in pools][-2:] == [(0, 0, 0), (0, 1, 1)]
+    assert len(_convs(_meta(image_size=512).visual.features)) == 12
+    with_fcs = _meta(seq_len=8, tactile_fc=True)  # the text's tactile FCs keep fc3 at 4096 + 32
+    assert with_fcs.fc3.in_features == 4096 + 32 and with_fcs.tactile.fc.fc0.in_features == 64
+
+
+@pytest.mark.parametrize("image_size", [32, 64, 112, 224, 512])
+def test_table1_architecture_lets_fc1_follow_pool5(image_size):
+    model = _meta(image_size=image_size, architecture="table1")
+    side = image_size // 16
+    side = (side + 2 - 2) // 2 + 1  # pool1..pool4 halve; pool5: kernel 2, stride 2, padding 1
+    assert model.visual.feature_shape == (512, 1, side, side)
+    assert count_parameters(model) == TABLE_I_FUSION + (512 * side * side - 8192) * 4096
+    assert round(count_parameters(_meta(seq_len=8, architecture="table1")) / 1e6, 2) == 112.09
+
+
+def test_fusion_dropout_is_its_own_option():
+    model = _meta(fusion_dropout=0.2)
+    assert model.dropout.p == 0.2
+    assert [m.p for m in model.visual.fc if isinstance(m, torch.nn.Dropout)] == [0.5, 0.5]
+    assert _meta().dropout.p == 0.5
+    with pytest.raises(ValueError, match="fusion_dropout"):
+        _meta(fusion_dropout=1.5)
+    with pytest.raises(ValueError, match="architecture"):
+        _meta(architecture="c3d")
 
 
 def test_forward_backward_on_cpu_small():

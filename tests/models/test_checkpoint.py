@@ -89,3 +89,22 @@ def test_overwrite_keeps_a_loadable_pair(saved):
     save_model(model, saved)
     loaded = load_model(saved)
     assert all(torch.equal(a, b) for a, b in zip(loaded.state_dict().values(), model.state_dict().values()))
+
+
+def test_checkpoint_from_before_the_size_variants_loads_as_it_was_built(tmp_path):
+    """Configs saved without ``architecture`` are Table I networks with the tactile FCs."""
+    from safetensors.torch import load_file, save_file
+
+    old = create_model("c3d_vtfn", modality="tactile", architecture="table1", tactile_fc=True)
+    directory = save_model(old, tmp_path / "old")
+    config = {k: v for k, v in old.config.items() if k not in ("architecture", "tactile_fc", "fusion_dropout")}
+    document = json.loads((directory / CONFIG_FILE).read_text())
+    document["model"] = config
+    (directory / CONFIG_FILE).write_text(json.dumps(document))
+    tensors = load_file(str(directory / WEIGHTS_FILE))
+    save_file(tensors, str(directory / WEIGHTS_FILE), metadata={"format": "graspstate-model", "model": json.dumps(config)})
+    loaded = load_model(directory)
+    assert loaded.cfg.architecture == "table1" and loaded.cfg.tactile_fc
+    _, tactile = old.example_inputs(2)
+    with torch.no_grad():
+        assert torch.equal(loaded(None, tactile), old.eval()(None, tactile))

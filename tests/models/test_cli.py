@@ -58,8 +58,9 @@ def test_export_errors(tmp_path, capsys):
 
 def test_paper_sizes(capsys):
     assert main(["models", "--paper"]) == 0
-    rows = {line.split()[0]: line.split() for line in capsys.readouterr().out.splitlines()[3:]}
-    assert rows["image_size=112"][1:] == ["78,532,483", "78.53", "78.53", "yes"]
-    assert rows["modality=tactile"][2:] == ["0.01", "0.01", "yes"]
-    assert rows["image_size=224"][2:] == ["179.20", "92.69", "no"]
-    assert len(rows) == 6 + 5 + 3
+    rows = {line.split()[0]: line.split() for line in capsys.readouterr().out.splitlines()[4:]}
+    assert rows["image_size=112"][1:] == ["78,530,371", "78.53", "78.53", "yes", "78.53"]
+    assert rows["modality=tactile"][2:5] == ["0.01", "0.01", "yes"]
+    assert rows["image_size=224"][2:] == ["92.69", "92.69", "yes", "179.19"]
+    assert rows["seq_len=8"][2:] == ["78.54", "78.54", "yes", "112.09"]
+    assert len(rows) == 6 + 5 + 3 and all(row[4] == "yes" for row in rows.values())

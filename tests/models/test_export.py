@@ -56,6 +56,6 @@ def test_mismatch_is_detected(tmp_path):
 
 def test_too_large_for_one_onnx_file():
     with torch.device("meta"):
-        model = create_model("c3d_vtfn", image_size=512)  # 651 M parameters, 2.6 GB
+        model = create_model("c3d_vtfn", image_size=512, architecture="table1")  # 651 M parameters, 2.6 GB
     with pytest.raises(ValueError, match="exceed ONNX's 2 GiB single-file limit"):
         export_onnx(model, "/nonexistent/never-written.onnx")

@@ -27,7 +27,7 @@ def _analytic_c3d_vtfn_flops(image_size: int = 112, frames: int = 5) -> int:
     ]
     tactile = [(2 * t, 4, 3, 8, 27), (t, 2, 8, 16, 27), (t // 2, 1, 16, 32, 3)]
     macs = sum(tt * hw * hw * cout * cin * k for tt, hw, cin, cout, k in convs + tactile)
-    macs += 8192 * 4096 + 4096 * 4096 + 32 * 32 + 32 * 32 + 4128 * 128 + 128 * 3
+    macs += 8192 * 4096 + 4096 * 4096 + 4128 * 128 + 128 * 3  # no tactile FCs (the reference's)
     return 2 * macs
 
 
@@ -52,7 +52,7 @@ def test_timings_and_table():
     assert profile.latency_b1_s > 0 and profile.throughput_b8 > 0
     assert profile.config["image_size"] == 32
     untimed = profile_model("c3d_vtfn", timing=False)
-    assert untimed.parameters == 78_532_483 and untimed.latency_b1_s is None
+    assert untimed.parameters == 78_530_371 and untimed.latency_b1_s is None
     table = format_table([profile, untimed]).splitlines()
     assert table[0].split()[:2] == ["model", "params"]
     assert table[2].startswith("compact_c3d") and table[3].split()[:3] == ["c3d_vtfn", "78.53", "M"]
@@ -82,7 +82,7 @@ def test_unpadded_flops_skip_padding_taps():
     conv6 = 2 * (28 * 10 * 10) * 8 * 3
     conv7 = 2 * (13 * 4 * 4) * 16 * 8  # 5 frames x 2x2 after pool6
     conv8 = 2 * 4 * 32 * 16  # 2 frames, 3x1x1 kernel: 4 of 6 taps real
-    linear = 2 * (32 * 32 + 32 * 32 + 32 * 128 + 128 * 3)
+    linear = 2 * (32 * 128 + 128 * 3)
     assert unpadded_flops(model) == conv6 + conv7 + conv8 + linear
     assert unpadded_flops(model) < count_flops(model)
     with torch.device("meta"):

@@ -18,6 +18,19 @@ def test_paper_preset_is_verbatim_and_default_is_practical():
     assert TrainConfig.from_dict({}) == default == TrainConfig(**PRESETS["default"])
 
 
+def test_paper_preset_uses_the_reference_start_offsets_and_interval_reading():
+    from graspstate.data.windows import REFERENCE_START_OFFSETS, WindowSpec, resolve_offset
+
+    paper = TrainConfig(preset="paper")
+    assert paper.start_offset == "reference" and TrainConfig().start_offset == 0
+    assert resolve_offset(paper.start_offset, "songsu") == 7 == REFERENCE_START_OFFSETS["songsu"]
+    assert resolve_offset(paper.start_offset, "zhijin") == 4 and resolve_offset(paper.start_offset, "tofu_box") == 0
+    assert sorted(set(REFERENCE_START_OFFSETS.values())) == [4, 5, 7, 10]
+    assert paper.window_spec() == WindowSpec(5, 1, "window-step")
+    assert TrainConfig(interval=2, interval_mode="frame-step").window_spec().span == 10
+    assert TrainConfig(preset="paper", start_offset=3).start_offset == 3  # explicit values win
+
+
 def test_yaml_values_override_preset_and_overrides_win(tmp_path):
     path = tmp_path / "run.yaml"
     path.write_text("preset: paper\nepochs: 3\nbatch_size: 4\nmodel_config: {dropout: 0.1}\n")
@@ -51,6 +64,8 @@ def test_unknown_key_names_the_key_and_the_valid_ones(tmp_path):
     ("start_offset", -1, "start_offset: expected an integer >= 0 or a mapping"),
     ("start_offset", {"cesbon": 1.5}, "start_offset: expected an integer >= 0 or a mapping"),
     ("start_offset", True, "start_offset: expected an integer >= 0"),
+    ("start_offset", "paper", "start_offset: unknown preset 'paper'; .* reference"),
+    ("interval_mode", "strided", "interval_mode: expected one of window-step, frame-step"),
     ("augment", {"hue": 0.1}, r"augment: unknown key\(s\) \['hue'\]; valid keys: brightness"),
     ("augment", {"shift": 2}, "augment: VisualAugment.shift: expected a number in"),
 ])

@@ -138,6 +138,8 @@ def test_start_offset_skips_frames_of_every_case_or_of_named_objects(tiny_config
     one = sorted({k[2] for k in full})[0]
     named = windows_per_case(build_run_data(tiny_config.replace(start_offset={one: 3}), progress=False))
     assert named == {k: v - (3 if k[2] == one else 0) for k, v in full.items()}
+    stepped = windows_per_case(build_run_data(tiny_config.replace(interval=2), progress=False))
+    assert stepped == {k: (v + 1) // 2 for k, v in full.items()}  # window-step: every other start
 
 
 def test_augment_applies_to_training_windows_only(tiny_config, tmp_path, monkeypatch):

@@ -1,12 +1,19 @@
 """Multirate window alignment: the ONE code path shared by the loaders and the streaming assessor.
 
-A window starting at visual frame ``i`` (length ``m``, interval ``s``) uses the visual frames
-``i, i+s, ..., i+(m-1)s`` and the tactile frames whose time stamps lie strictly between
-``visual_times[i]`` and ``visual_times[i + m*s]``, every ``s``-th of them, the first ``2m``.
-A window with fewer than ``2m`` such tactile frames is skipped and counted, never padded.
+The paper's Table III varies an "interval" ``s``, which has two readings (``WindowSpec.interval_mode``):
 
-At a live camera frame ``k`` the newest complete window is therefore the one with
-``i = k - m*s`` (see :func:`newest_window`).
+- ``"window-step"`` (the default; the authors' reference loader, which produced Table III): a
+  window starts every ``s``-th visual frame and its frames are consecutive, so ``s`` thins the
+  windows, not the frames inside them.
+- ``"frame-step"``: a window starts at every visual frame and takes every ``s``-th frame, so one
+  window spans ``m*s`` frames (the reading of the paper's "inter-frame interval").
+
+With frame spacing ``d`` (``s`` for frame-step, 1 for window-step), a window starting at visual
+frame ``i`` uses the visual frames ``i, i+d, ..., i+(m-1)d`` and the tactile frames whose time
+stamps lie strictly between ``visual_times[i]`` and ``visual_times[i + m*d]``, every ``d``-th of
+them, the first ``2m``. A window with fewer than ``2m`` such tactile frames is skipped and
+counted, never padded. At a live camera frame ``k`` the newest complete window is therefore the
+one with ``i = k - m*d`` (see :func:`newest_window`).
 """
 
 from __future__ import annotations
@@ -19,36 +26,53 @@ import numpy as np
 from graspstate.domain import TACTILE_PER_VISUAL
 
 
+INTERVAL_MODES = ("window-step", "frame-step")
+
+
 @dataclass(frozen=True)
 class WindowSpec:
-    """Window length ``m`` (visual frames; tactile gets ``2m``) and frame interval ``s``.
+    """Window length ``m`` (visual frames; tactile gets ``2m``), interval ``s`` and its reading.
 
     The paper sweeps lengths 3-8 and intervals 1-3; any ``length >= 1`` and ``interval >= 1`` works.
+    ``interval_mode`` says what ``s`` steps (see the module docstring); at ``s = 1`` both agree.
     """
 
     length: int = 5
     interval: int = 1
+    interval_mode: str = "window-step"
 
     def __post_init__(self) -> None:
         for name in ("length", "interval"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"WindowSpec.{name} must be an integer >= 1, got {value!r}")
+        if self.interval_mode not in INTERVAL_MODES:
+            raise ValueError(f"WindowSpec.interval_mode must be one of {list(INTERVAL_MODES)}, got {self.interval_mode!r}")
 
     @property
     def tactile_length(self) -> int:
         return TACTILE_PER_VISUAL * self.length
 
     @property
+    def frame_step(self) -> int:
+        """Visual frames between two frames of one window."""
+        return self.interval if self.interval_mode == "frame-step" else 1
+
+    @property
+    def start_step(self) -> int:
+        """Visual frames between the starts of two windows of a case."""
+        return self.interval if self.interval_mode == "window-step" else 1
+
+    @property
     def span(self) -> int:
-        """Visual frames from the window start to its closing frame ``i + m*s`` (exclusive end)."""
-        return self.length * self.interval
+        """Visual frames from the window start to its closing frame ``i + m*d`` (exclusive end)."""
+        return self.length * self.frame_step
 
     @classmethod
     def from_dict(cls, data: Mapping) -> "WindowSpec":
-        unknown = set(data) - {"length", "interval"}
+        unknown = set(data) - {"length", "interval", "interval_mode"}
         if unknown:
-            raise ValueError(f"unknown WindowSpec field(s) {sorted(unknown)}: expected length, interval")
+            raise ValueError(f"unknown WindowSpec field(s) {sorted(unknown)}: expected length, interval, interval_mode")
         return cls(**data)
 
     def to_dict(self) -> dict:
@@ -86,10 +110,10 @@ def windows_at(
     vt = _as_times(visual_times, "visual")
     tt = _as_times(tactile_times, "tactile")
     starts = np.asarray(starts, dtype=np.int64).reshape(-1)
-    m, s, n_tac = spec.length, spec.interval, spec.tactile_length
+    m, s, n_tac = spec.length, spec.frame_step, spec.tactile_length
     if len(starts) and (starts.min() < 0 or starts.max() + spec.span >= len(vt)):
         raise IndexError(
-            f"window start(s) out of range: a window of length {m} and interval {s} starting at i "
+            f"window start(s) out of range: a window of length {m} and frame step {s} starting at i "
             f"needs visual frame i+{spec.span}; have {len(vt)} visual frames, starts {starts.min()}..{starts.max()}"
         )
     # first tactile index strictly after the opening frame, first one not before the closing frame
@@ -107,14 +131,14 @@ def windows_at(
 def case_windows(
     visual_times: np.ndarray, tactile_times: np.ndarray, spec: WindowSpec, start_offset: int = 0
 ) -> CaseWindows:
-    """All windows of a case (step 1 over visual frames), starting no earlier than ``start_offset``.
+    """All windows of a case (a start every ``spec.start_step`` frames) from ``start_offset`` on.
 
     The offset skips the approach phase of a grasp, as the reference's per-object offsets do.
     """
     if start_offset < 0:
         raise ValueError(f"start_offset must be >= 0, got {start_offset}")
     last = len(visual_times) - 1 - spec.span  # the last start whose closing frame exists
-    starts = np.arange(start_offset, last + 1, dtype=np.int64)
+    starts = np.arange(start_offset, last + 1, spec.start_step, dtype=np.int64)
     return windows_at(visual_times, tactile_times, starts, spec)
 
 
@@ -141,8 +165,27 @@ def newest_window(
     return window_at(visual_times, tactile_times, start, spec)
 
 
-def resolve_offset(offsets: int | Mapping[str, int] | None, object_name: str) -> int:
-    """The start offset of one object from a single int or an ``{object: frames}`` map (missing → 0)."""
+# The authors' reference loader skips the approach before each grasp with a per-object first window
+# start (visual frames); it loads these twelve objects only. Objects it does not list start at 0 here.
+REFERENCE_START_OFFSETS: dict[str, int] = {
+    "appbox": 10, "baisui": 10, "bingho": 10, "cesbon": 10, "cokele": 5, "jianjo": 5, "meinad": 5,
+    "nongf1": 5, "pacup1": 5, "pacup2": 5, "songsu": 7, "zhijin": 4,
+}
+START_OFFSET_PRESETS: dict[str, dict[str, int]] = {"reference": REFERENCE_START_OFFSETS}
+
+
+def named_offsets(offsets: int | str | Mapping[str, int] | None) -> int | Mapping[str, int] | None:
+    """``offsets`` with a preset name (``"reference"``) replaced by its ``{object: frames}`` map."""
+    if not isinstance(offsets, str):
+        return offsets
+    if offsets not in START_OFFSET_PRESETS:
+        raise ValueError(f"start offset preset {offsets!r} is unknown; expected one of {sorted(START_OFFSET_PRESETS)}")
+    return START_OFFSET_PRESETS[offsets]
+
+
+def resolve_offset(offsets: int | str | Mapping[str, int] | None, object_name: str) -> int:
+    """One object's start offset from an int, an ``{object: frames}`` map or a preset name (missing → 0)."""
+    offsets = named_offsets(offsets)
     if offsets is None:
         return 0
     value = offsets if isinstance(offsets, (int, np.integer)) else offsets.get(object_name, 0)

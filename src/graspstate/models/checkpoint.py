@@ -93,6 +93,7 @@ def load_model(directory: str | Path, device: torch.device | str = "cpu") -> Gra
     if not weights_path.is_file():
         raise FileNotFoundError(f"{weights_path}: checkpoint weights not found")
     name = config.pop("name")
+    config = _upgrade_config(name, config)
     try:
         with torch.device("meta"):  # validates the options; shapes to check, without allocating weights
             skeleton = create_model(name, **config)
@@ -110,6 +111,18 @@ def load_model(directory: str | Path, device: torch.device | str = "cpu") -> Gra
     model = create_model(name, **config)
     model.load_state_dict(tensors, strict=True)
     return model.to(device).eval()
+
+
+# Options added after checkpoints were written, with the value that reproduces the saved network.
+_ADDED_OPTIONS = {
+    "c3d_vtfn": {"architecture": "table1", "tactile_fc": True},
+    "late_fusion": {"architecture": "table1", "tactile_fc": True},
+}
+
+
+def _upgrade_config(name: str, config: dict[str, Any]) -> dict[str, Any]:
+    """A config saved before an option existed gets the value it was built with, not today's default."""
+    return {**_ADDED_OPTIONS.get(name, {}), **config} if "architecture" not in config else config
 
 
 def _check_tensors(expected: dict[str, torch.Tensor], found: dict[str, torch.Tensor], path: Path) -> None:

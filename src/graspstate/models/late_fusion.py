@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from graspstate.models.c3d_vtfn import HIDDEN, TACTILE_FEATURES, VISUAL_FEATURES, TactileC3D, VisualC3D
+from graspstate.models.c3d_vtfn import ARCHITECTURES, HIDDEN, VISUAL_FEATURES, TactileC3D, VisualC3D
 from graspstate.models.base import GraspStateModel, ModelConfig, check_probability
 from graspstate.models.blocks import mlp, xavier_init
 from graspstate.models.registry import register_model
@@ -24,12 +24,20 @@ class LateFusionConfig(ModelConfig):
     """Late fusion needs both modalities by definition, so only 'fusion' is accepted."""
 
     dropout: float = 0.5
+    tactile_fc: bool = False
+    architecture: str = "paper"  # C3D-VTFN's: "paper" (the reference's size variants) or "table1"
     supported_modalities = ("fusion",)
     min_image_size = 16
 
     def __post_init__(self) -> None:
         super().__post_init__()
         check_probability(self, "dropout")
+        if not isinstance(self.tactile_fc, bool):
+            raise ValueError(f"{type(self).__name__}.tactile_fc: expected true or false, received {self.tactile_fc!r}")
+        if self.architecture not in ARCHITECTURES:
+            raise ValueError(
+                f"{type(self).__name__}.architecture: expected one of {list(ARCHITECTURES)}, received {self.architecture!r}"
+            )
 
 
 @register_model("late_fusion")
@@ -40,10 +48,10 @@ class LateFusion(GraspStateModel):
 
     def __init__(self, cfg: LateFusionConfig) -> None:
         super().__init__(cfg)
-        self.visual = VisualC3D(cfg.seq_len, cfg.image_size, cfg.dropout)
-        self.tactile = TactileC3D(cfg.tactile_len)
+        self.visual = VisualC3D(cfg.seq_len, cfg.image_size, cfg.dropout, cfg.architecture)
+        self.tactile = TactileC3D(cfg.tactile_len, cfg.architecture, cfg.tactile_fc)
         self.visual_head = mlp([VISUAL_FEATURES, HIDDEN, cfg.num_classes], dropout=cfg.dropout, final_activation=False)
-        self.tactile_head = mlp([TACTILE_FEATURES, HIDDEN, cfg.num_classes], final_activation=False)
+        self.tactile_head = mlp([self.tactile.out_features, HIDDEN, cfg.num_classes], final_activation=False)
         xavier_init(self)
         self.mix = nn.Parameter(torch.zeros(2))  # equal weights at the start
 

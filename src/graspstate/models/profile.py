@@ -246,10 +246,10 @@ def print_models(
     return 0
 
 
-def paper_size_rows() -> list[tuple[str, Any, int, float]]:
+def paper_size_rows(**options: Any) -> list[tuple[str, Any, int, float]]:
     """(option, value, our parameter count, the paper's size in M) for every paper setting."""
     return [
-        (option, value, count_parameters_of("c3d_vtfn", **{option: value}), paper)
+        (option, value, count_parameters_of("c3d_vtfn", **{**options, option: value}), paper)
         for option, settings in PAPER_SIZES_M.items()
         if option != "interval"  # not a model option: the frame interval does not change the network
         for value, paper in settings.items()
@@ -257,10 +257,16 @@ def paper_size_rows() -> list[tuple[str, Any, int, float]]:
 
 
 def format_paper_sizes() -> str:
-    """C3D-VTFN's parameter counts beside the paper's; docs/models.md explains the differences."""
-    lines = ["C3D-VTFN size vs the paper (Tables II, IV, V); differences explained in docs/models.md", ""]
-    lines.append(f"{'setting':<22}{'ours':>16}{'ours (M)':>10}{'paper (M)':>11}  match")
-    for option, value, ours, paper in paper_size_rows():
+    """C3D-VTFN's parameter counts beside the paper's, and Table I's literal network beside them."""
+    lines = [
+        "C3D-VTFN size vs the paper (Tables II, IV, V): the default architecture='paper' builds the",
+        "reference's per-size networks; architecture='table1' keeps Table I's layers (docs/models.md)",
+        "",
+        f"{'setting':<22}{'ours':>16}{'ours (M)':>10}{'paper (M)':>11}  match{'table1 (M)':>12}",
+    ]
+    table1 = paper_size_rows(architecture="table1")
+    for (option, value, ours, paper), (*_, literal, _) in zip(paper_size_rows(), table1):
         match = "yes" if round(ours / 1e6, 2) == paper else "no"
-        lines.append(f"{option + '=' + str(value):<22}{ours:>16,}{ours / 1e6:>10.2f}{paper:>11.2f}  {match}")
+        lines.append(f"{option + '=' + str(value):<22}{ours:>16,}{ours / 1e6:>10.2f}{paper:>11.2f}  {match:<5}"
+                     f"{literal / 1e6:>12.2f}")
     return "\n".join(lines)

@@ -3,9 +3,11 @@
 Two presets exist because the paper's own learning rate is impractical:
 
 - ``paper`` — the paper's values verbatim: Adam, learning rate 1e-7, batch 8, Xavier init,
-  cross-entropy, 5-frame windows at interval 1, 112x112 images.
+  cross-entropy, 5-frame windows at interval 1 (the reference's reading: window starts stepped),
+  112x112 images, and the reference loader's per-object start offsets (``start_offset:
+  reference``, 4-10 frames; see ``data.windows.REFERENCE_START_OFFSETS``).
 - ``default`` — the same except learning rate 1e-4 (what the public re-run of the reference code
-  needed to learn at all).
+  needed to learn at all) and no start offset.
 
 Both stop early after ``patience`` (5) epochs without a better validation F1 (the paper does not
 say when it stopped; the re-run overfitted from epoch ~7).
@@ -20,6 +22,8 @@ from typing import Any, Mapping
 
 import yaml
 
+from graspstate.data.windows import INTERVAL_MODES, START_OFFSET_PRESETS, WindowSpec
+
 
 class ConfigError(ValueError):
     """A configuration value or key is wrong; the message names it and what was expected."""
@@ -27,9 +31,11 @@ class ConfigError(ValueError):
 
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {"lr": 1e-7, "batch_size": 8, "optimizer": "adam", "init": "xavier", "patience": 5,
-              "length": 5, "interval": 1, "image_size": 112},
+              "length": 5, "interval": 1, "interval_mode": "window-step", "image_size": 112,
+              "start_offset": "reference"},
     "default": {"lr": 1e-4, "batch_size": 8, "optimizer": "adam", "init": "xavier", "patience": 5,
-                "length": 5, "interval": 1, "image_size": 112},
+                "length": 5, "interval": 1, "interval_mode": "window-step", "image_size": 112,
+                "start_offset": 0},
 }
 
 _DEVICES = ("auto", "cpu", "cuda")
@@ -52,10 +58,14 @@ class TrainConfig:
     # windows and images (the paper's Tables II-IV vary these)
     length: int | None = None  # None: the preset's value (5)
     interval: int | None = None  # (1)
+    # what the interval steps: "window-step" (window starts, frames consecutive: the reference's
+    # reading) or "frame-step" (frames inside a window); see data.windows
+    interval_mode: str | None = None  # ("window-step")
     image_size: int | None = None  # (112)
-    # visual frames skipped at the start of every case (int, or {object: frames}; missing objects 0):
-    # the reference's per-object offsets skip the approach; simulated data can skip to the lift
-    start_offset: int | dict[str, int] = 0
+    # visual frames skipped at the start of every case (int, {object: frames} with missing objects
+    # at 0, or "reference": the reference loader's per-object offsets, which skip the approach);
+    # simulated data can skip to the lift. None: the preset's (paper "reference", default 0)
+    start_offset: int | str | dict[str, int] | None = None
     # split: test objects held out; validation drawn from the training objects
     test_objects: list[str] | None = None
     test_count: int = 3
@@ -105,6 +115,7 @@ class TrainConfig:
         self._check_choice("device", _DEVICES)
         self._check_choice("init", _INITS)
         self._check_choice("optimizer", _OPTIMIZERS)
+        self._check_choice("interval_mode", INTERVAL_MODES)
         if self.test_objects is not None:
             value = self.test_objects
             if isinstance(value, str) or not all(isinstance(v, str) for v in value):
@@ -136,8 +147,17 @@ class TrainConfig:
         except ValueError as err:
             raise ConfigError(f"augment: {err}") from None
 
+    def window_spec(self) -> WindowSpec:
+        """The :class:`~graspstate.data.windows.WindowSpec` of ``length``, ``interval``, ``interval_mode``."""
+        return WindowSpec(self.length, self.interval, self.interval_mode)
+
     def _check_start_offset(self) -> None:
         value = self.start_offset
+        if isinstance(value, str):
+            if value not in START_OFFSET_PRESETS:
+                raise ConfigError(f"start_offset: unknown preset {value!r}; expected an integer >= 0, a mapping of "
+                                  f"object name to one, or one of {', '.join(sorted(START_OFFSET_PRESETS))}")
+            return
         values = value.values() if isinstance(value, dict) else [value]
         if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in values) or (
                 isinstance(value, dict) and not all(isinstance(k, str) for k in value)):

@@ -58,7 +58,6 @@ def build_run_data(config: TrainConfig, run_dir: Path | str | None = None, progr
     from graspstate.data.layout import list_cases
     from graspstate.data.normalize import ChannelStats
     from graspstate.data.splits import Split, make_split
-    from graspstate.data.windows import WindowSpec
 
     if config.data is None:
         raise ConfigError("data: no dataset root given (use --data ROOT or 'data:' in the config)")
@@ -77,7 +76,7 @@ def build_run_data(config: TrainConfig, run_dir: Path | str | None = None, progr
             split = make_split(objects, config.test_objects, config.val_count, config.split_seed, config.test_count)
         except ValueError as err:
             raise DatasetError(f"{root}: {err}") from None
-    train, val, test, stats = build_datasets(root, split, WindowSpec(config.length, config.interval),
+    train, val, test, stats = build_datasets(root, split, config.window_spec(),
                                              config.image_size, config.cache_dir, stats=stats, progress=progress,
                                              start_offsets=config.start_offset)
     subsets = [stratified_fraction(ds, config.data_fraction, config.split_seed + i) for i, ds in enumerate((train, val, test))]
