@@ -38,6 +38,17 @@ def test_train_writes_a_complete_run_folder(tiny_config, tmp_path):
     model = load_model(out / "best")
     assert model.config["seq_len"] == 5 and model.config["image_size"] == 16 and model.config["width"] == 4
     assert not [p for p in out.rglob(".*")], "temporary files left behind"
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(out / "tensorboard"))
+    events.Reload()
+    assert [e.value for e in events.Scalars("train/loss")] == pytest.approx([r["train_loss"] for r in history])
+    assert [e.step for e in events.Scalars("val/f1")] == [1, 2]
+
+
+def test_tensorboard_can_be_switched_off(tiny_config, tmp_path):
+    train(tiny_config.replace(epochs=1, tensorboard=False), tmp_path / "run", progress=False)
+    assert (tmp_path / "run" / "metrics.jsonl").is_file() and not (tmp_path / "run" / "tensorboard").exists()
 
 
 class _ScriptedValidation:

@@ -89,6 +89,7 @@ class TrainConfig:
     amp: bool = True
     num_workers: int = 0
     checkpoint_every_steps: int = 0
+    tensorboard: bool = True  # event files in <run>/tensorboard (per-epoch scalars)
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -121,8 +122,9 @@ class TrainConfig:
             if isinstance(value, str) or not all(isinstance(v, str) for v in value):
                 raise ConfigError(f"test_objects: expected a list of object names, got {value!r}")
             self.test_objects = list(value)
-        if not isinstance(self.amp, bool):
-            raise ConfigError(f"amp: expected true or false, got {self.amp!r}")
+        for name in ("amp", "tensorboard"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name}: expected true or false, got {getattr(self, name)!r}")
         if isinstance(self.augment, bool):
             self.augment = {} if self.augment else None
         if self.augment is not None:

@@ -1,5 +1,6 @@
-"""Per-epoch metric logs: ``metrics.jsonl`` and ``metrics.csv`` in the run folder, TensorBoard too
-when the ``tensorboard`` package is installed.
+"""Per-epoch metric logs: ``metrics.jsonl`` and ``metrics.csv`` in the run folder, and TensorBoard
+event files in ``<run>/tensorboard`` (on by default, ``TrainConfig.tensorboard``; one scalar per
+metric per epoch, so it costs next to nothing).
 
 The files are rewritten whole (temporary name, then rename) from the history kept in the resume
 checkpoint, so a run that was killed and resumed ends with exactly one line per epoch.
@@ -19,11 +20,13 @@ from graspstate.training.checkpoints import atomic_write_text
 
 
 def default_tensorboard_factory(log_dir: Path):
-    """A ``SummaryWriter`` if TensorBoard is installed, else ``None`` (it is optional)."""
+    """A ``SummaryWriter`` for ``log_dir``; a clear error when the pinned package is missing."""
     try:
         from torch.utils.tensorboard import SummaryWriter
     except ImportError:
-        return None
+        raise RuntimeError("tensorboard: TensorBoard logging is on (TrainConfig.tensorboard) but the tensorboard "
+                           "package is not installed; pip install -r requirements.txt, or set tensorboard: false"
+                           ) from None
     return SummaryWriter(log_dir=str(log_dir))
 
 

@@ -38,7 +38,8 @@ from graspstate.training.logs import MetricsLogger, default_tensorboard_factory
 from graspstate.training.metrics import Metrics, compute_metrics, plot_confusion
 
 # Keys that may change between an interrupted run and its resumption.
-RESUMABLE_CHANGES = ("epochs", "patience", "data", "cache_dir", "num_workers", "device", "checkpoint_every_steps")
+RESUMABLE_CHANGES = ("epochs", "patience", "data", "cache_dir", "num_workers", "device", "checkpoint_every_steps",
+                     "tensorboard")
 
 
 class DatasetError(ValueError):
@@ -228,10 +229,27 @@ def predict(model: nn.Module, loader: DataLoader, device: torch.device, amp: boo
 
 def score_dataset(model: nn.Module, ds: Dataset, batch_size: int, device: torch.device, amp: bool = False,
                   progress: bool = False, desc: str = "eval", num_workers: int = 0) -> Metrics:
-    """Metrics of ``model`` over a whole dataset, in order."""
-    loader = DataLoader(ds, batch_size=batch_size, shuffle=False, num_workers=num_workers,
-                        pin_memory=device.type == "cuda")
-    return compute_metrics(*predict(model, loader, device, amp, progress, desc))
+    """Metrics of ``model`` over a whole dataset, in this process alone."""
+    return score_shards(model, ds, DistContext(), batch_size, device, amp, progress, desc, num_workers)
+
+
+def score_shards(model: nn.Module, ds: Dataset, ctx: DistContext, batch_size: int, device: torch.device,
+                 amp: bool = False, progress: bool = False, desc: str = "eval", num_workers: int = 0) -> Metrics:
+    """Metrics over the whole of ``ds``, each rank predicting every ``world_size``-th window.
+
+    The predictions are gathered, so every rank computes the same metrics from all windows (each
+    window once: no padding), and decisions taken from them agree.
+    """
+    from torch.utils.data import Subset
+
+    shard = Subset(ds, range(ctx.rank, len(ds), ctx.world_size)) if ctx.distributed else ds
+    trues = preds = np.zeros(0, dtype=np.int64)
+    if len(shard):
+        loader = DataLoader(shard, batch_size=batch_size, shuffle=False, num_workers=num_workers,
+                            pin_memory=device.type == "cuda")
+        trues, preds = predict(model, loader, device, amp, progress, desc)
+    parts = ctx.gather((trues, preds))
+    return compute_metrics(np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
 
 
 def _check_resume_config(saved: dict[str, Any], config: TrainConfig, where: Path) -> None:
@@ -280,23 +298,38 @@ class Trainer:
             from torch.nn.parallel import DistributedDataParallel
 
             self.net = DistributedDataParallel(self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
-        self.logger = MetricsLogger(self.out, enabled=self.ctx.is_main, tensorboard_factory=tensorboard_factory,
+        self.logger = MetricsLogger(self.out, enabled=self.ctx.is_main,
+                                    tensorboard_factory=tensorboard_factory if config.tensorboard else None,
                                     already_logged=len(self.state.history))
 
     # --------------------------------------------------------------------------- setup
 
     def _start(self, resume: bool) -> None:
         last = self.ckpt_dir / LAST_FILE
-        if last.exists() and not resume:
+        # Rank 0's folder is the run: with node-local --out the other nodes hold none of it, so
+        # every rank takes rank 0's answer and, resuming, rank 0's checkpoint (sent to all).
+        exists = self.ctx.broadcast(last.exists())
+        if exists and not resume:
             raise FileExistsError(f"{self.out}: the run folder already has a checkpoint ({last}); "
                                   "pass --resume to continue it or choose another --out")
-        if resume and last.exists():
-            saved = ckpt.load_last(self.ckpt_dir, self.model.config)
-            _check_resume_config(saved["train_config"], self.config, last)
+        if resume and exists:
+            saved = self.ctx.broadcast(ckpt.load_last(self.ckpt_dir, self.model.config) if self.ctx.is_main else None)
+            try:
+                _check_resume_config(saved["train_config"], self.config, last)
+                problem = None
+            except CheckpointMismatchError as err:
+                problem = f"rank {self.ctx.rank}: {err}"
+            problems = [p for p in self.ctx.gather(problem) if p]  # all ranks stop, none waits for the rest
+            if problems:
+                raise CheckpointMismatchError(
+                    "; ".join(problems) + ("" if not self.ctx.distributed else
+                                           " (with node-local --out folders, give every node the same --config)"))
             self.model.load_state_dict(saved["model"])
             self.optimizer.load_state_dict(saved["optimizer"])
             self.scaler.load_state_dict(saved["scaler"])
             self.state = TrainState(**{k: saved[k] for k in asdict(TrainState())})
+            if not self.ctx.is_main:  # the saved partial-epoch sums are already summed over the ranks
+                self.state.epoch_loss_sum, self.state.epoch_samples = 0.0, 0
             if self.state.done and self.state.epoch < self.config.epochs:  # resumed with more epochs
                 self.state.done = bool(self.config.patience) and self.state.bad_epochs >= self.config.patience
             ckpt.restore_rng(saved["rng"])
@@ -309,16 +342,20 @@ class Trainer:
                 self.data.stats.save(self.out / "stats.json")
 
     def _save_last(self) -> None:
+        """Write ``last`` (rank 0); every rank calls it, as the partial-epoch loss is summed over all."""
+        loss_sum, samples = self.ctx.sum([self.state.epoch_loss_sum, self.state.epoch_samples])
         if self.ctx.is_main:
+            state = {**asdict(self.state), "epoch_loss_sum": loss_sum, "epoch_samples": int(samples)}
             ckpt.save_last(self.ckpt_dir, {
                 "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
                 "scaler": self.scaler.state_dict(), "model_config": self.model.config,
-                "train_config": self.config.to_dict(), "rng": ckpt.capture_rng(), **asdict(self.state),
+                "train_config": self.config.to_dict(), "rng": ckpt.capture_rng(), **state,
             })
 
     # --------------------------------------------------------------------------- epochs
 
-    def _train_epoch(self, epoch: int) -> float:
+    def _train_epoch(self, epoch: int) -> tuple[float, int]:
+        """Train one epoch; the mean loss and the window count over all ranks."""
         cfg, st = self.config, self.state
         sampler = DistributedSampler(self.data.train, num_replicas=self.ctx.world_size, rank=self.ctx.rank,
                                      shuffle=True, seed=cfg.seed, drop_last=False)
@@ -343,11 +380,12 @@ class Trainer:
             bar.set_postfix(loss=f"{st.epoch_loss_sum / st.epoch_samples:.4f}")
             if cfg.checkpoint_every_steps and st.step % cfg.checkpoint_every_steps == 0 and st.step < total:
                 self._save_last()
-        return st.epoch_loss_sum / max(st.epoch_samples, 1)
+        loss_sum, samples = self.ctx.sum([st.epoch_loss_sum, st.epoch_samples])
+        return loss_sum / max(samples, 1), int(samples)
 
     def _validate(self) -> Metrics:
-        return score_dataset(self.model, self.data.val, 2 * self.config.batch_size, self.device, self.amp,
-                             self.progress, "validate", self.config.num_workers)
+        return score_shards(self.model, self.data.val, self.ctx, 2 * self.config.batch_size, self.device, self.amp,
+                            self.progress, "validate", self.config.num_workers)
 
     def fit(self) -> TrainResult:
         cfg, st = self.config, self.state
@@ -358,12 +396,13 @@ class Trainer:
             if st.done:
                 break
             started = time.perf_counter()
-            train_loss = self._train_epoch(epoch)
+            train_loss, train_windows = self._train_epoch(epoch)
             val = self._validate()
-            record = {"epoch": epoch + 1, "train_loss": train_loss, "train_windows_per_rank": st.epoch_samples,
+            record = {"epoch": epoch + 1, "train_loss": train_loss, "train_windows": train_windows,
+                      "train_windows_per_rank": train_windows // self.ctx.world_size,
                       **{f"val_{k}": v for k, v in val.summary().items()},
                       "lr": self.optimizer.param_groups[0]["lr"], "seconds": time.perf_counter() - started}
-            if val.f1 > st.best_f1:
+            if self.ctx.broadcast(val.f1 > st.best_f1):  # one decision for all ranks: rank 0's
                 st.best_f1, st.best_epoch, st.bad_epochs = val.f1, epoch + 1, 0
                 if self.ctx.is_main:
                     ckpt.save_best(self.out, self.model)
@@ -371,7 +410,8 @@ class Trainer:
                 st.bad_epochs += 1
             record["best_epoch"] = st.best_epoch
             st.history.append(record)
-            stopped_early = bool(cfg.patience) and st.bad_epochs >= cfg.patience and epoch + 1 < cfg.epochs
+            stopped_early = self.ctx.broadcast(bool(cfg.patience) and st.bad_epochs >= cfg.patience
+                                               and epoch + 1 < cfg.epochs)
             st.epoch, st.step, st.epoch_loss_sum, st.epoch_samples = epoch + 1, 0, 0.0, 0
             st.done = stopped_early or st.epoch >= cfg.epochs
             self._save_last()
