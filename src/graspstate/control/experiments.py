@@ -160,14 +160,18 @@ class TrialTrace:
         return {**asdict(self), "scores": self.scores()}
 
 
-def _jpeg(frame: np.ndarray, quality: int | None) -> np.ndarray:
+def encode_jpeg(frame: np.ndarray, quality: int = 95) -> bytes:
+    """The frame's JPEG bytes as the dataset stores them (``layout.write_image``)."""
+    buf = io.BytesIO()
+    write_image(buf, frame, quality=quality)
+    return buf.getvalue()
+
+
+def jpeg_roundtrip(frame: np.ndarray, quality: int | None) -> np.ndarray:
     """The frame as the dataset stores it: through ``layout.write_image``'s JPEG and back."""
     if quality is None:
         return frame
-    buf = io.BytesIO()
-    write_image(buf, frame, quality=quality)
-    buf.seek(0)
-    with Image.open(buf) as im:
+    with Image.open(io.BytesIO(encode_jpeg(frame, quality))) as im:
         return np.asarray(im.convert("RGB"))
 
 
@@ -198,8 +202,8 @@ def run_closed_loop(spec, assessor: GraspStateAssessor, controller: Controller, 
             tick = session.step_camera_tick()
             pixels = tactile_to_image(tick.tactile)
             for frame, t in zip(pixels, tick.tactile_times_ms):
-                assessor.push_tactile(_jpeg(frame, config.jpeg_quality), t)
-            decision = assessor.push_visual(_jpeg(tick.frame, config.jpeg_quality), tick.time_ms)
+                assessor.push_tactile(jpeg_roundtrip(frame, config.jpeg_quality), t)
+            decision = assessor.push_visual(jpeg_roundtrip(tick.frame, config.jpeg_quality), tick.time_ms)
             state = decision.state if decision is not None else None
             acting = config.adjust_before_lift or tick.state.phase in LIFT_PHASES
             command = controller.step(state if acting else None)

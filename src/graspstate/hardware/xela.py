@@ -8,8 +8,11 @@ with a counter and one entry per sensor (DESIGN.md §6)::
            "data": "7F12,8034,...", "calibrated": [0.01, -0.02, 0.30, ...]}}
 
 ``data`` holds 3 raw ~16-bit counts per taxel in x, y, z order, as hexadecimal (comma-separated
-tokens or a contiguous run of 4-digit groups); taxels are numbered row by row. This module only
-parses and converts: the websocket connection itself belongs to the caller (no network here).
+tokens or a contiguous run of 4-digit groups); taxels are numbered row by row. ``calibrated`` may
+be a list of floats, ``[]`` or ``null`` (both: not calibrated). One server can carry sensors of
+different taxel counts (e.g. a 4x4 and a 4x6 pad): each entry is parsed with its own count, and
+only the feed that uses a sensor checks it is this rig's 4x4 pad. This module only parses and
+converts: the websocket client is :mod:`graspstate.hardware.xela_client`.
 
 The GSA layout stores a tactile frame as 4x4 RGB pixels (R, G, B = x, y, z). How the real dataset
 mapped counts to pixels is not documented, so :class:`TactileEncoder` makes the mapping explicit:
@@ -43,8 +46,12 @@ class XelaReading:
     time_s: float
     model: str
     counts: np.ndarray  # int64 [taxels, 3]
-    calibrated: np.ndarray | None  # float64 [taxels, 3]
+    calibrated: np.ndarray | None  # float64 [taxels, 3]; None when the server sent [] or null
     counter: int
+
+    @property
+    def taxels(self) -> int:
+        return int(self.counts.shape[0])
 
 
 def _hex_values(data: Any, where: str) -> list[int]:
@@ -80,15 +87,22 @@ def parse_message(message: str | bytes | dict) -> list[XelaReading]:
         if not (isinstance(entry, dict) and "data" in entry):
             continue
         where = f"sensor {key!r}"
-        taxels = entry.get("taxels", TAXELS)
-        if taxels != TAXELS:
-            raise XelaMessageError(f"{where}.taxels: {taxels}; this rig's pad has {TAXELS} (4x4) taxels")
         values = _hex_values(entry["data"], where)
+        taxels = entry.get("taxels", len(values) // 3 if len(values) % 3 == 0 else TAXELS)
+        if isinstance(taxels, bool) or not isinstance(taxels, int) or taxels < 1:
+            raise XelaMessageError(f"{where}.taxels: expected a positive integer, got {taxels!r}")
         if len(values) != 3 * taxels:
             raise XelaMessageError(f"{where}.data: {len(values)} values, expected {3 * taxels} (x, y, z per taxel)")
         calibrated = entry.get("calibrated")
+        if calibrated is not None and not isinstance(calibrated, list):
+            raise XelaMessageError(f"{where}.calibrated: expected a list of numbers, [] or null, got {type(calibrated).__name__}")
+        if calibrated == []:
+            calibrated = None  # the server sends [] when the sensor has no calibration
         if calibrated is not None:
-            calibrated = np.asarray(calibrated, dtype=np.float64).reshape(-1)
+            try:
+                calibrated = np.asarray(calibrated, dtype=np.float64).reshape(-1)
+            except (TypeError, ValueError):
+                raise XelaMessageError(f"{where}.calibrated: expected numbers") from None
             if calibrated.size != 3 * taxels:
                 raise XelaMessageError(f"{where}.calibrated: {calibrated.size} values, expected {3 * taxels}")
             calibrated = calibrated.reshape(taxels, 3)
@@ -124,13 +138,34 @@ class TactileEncoder:
         return self._seen >= self.baseline_frames
 
     def encode(self, counts: np.ndarray) -> np.ndarray | None:
-        counts = np.asarray(counts, dtype=np.float64).reshape(TAXELS, 3)
+        counts = np.asarray(counts, dtype=np.float64)
+        if counts.size != 3 * TAXELS:
+            raise XelaMessageError(f"{counts.size // 3} taxels; this rig's pad has {TAXELS} (4x4)")
+        counts = counts.reshape(TAXELS, 3)
         if not self.ready:
             self._sum += counts
             self._seen += 1
             return None
         full_scale = np.asarray(self.counts_per_pixel) * np.asarray(TACTILE_PIXEL_SPAN)
         return tactile_to_pixels(counts - self._sum / self._seen, full_scale).reshape(*TAXEL_GRID, 3)
+
+
+class CounterGaps:
+    """Counts server messages that never arrived, from gaps in the ``message`` counter.
+
+    A counter that goes backwards means the server restarted: a new sequence, not a gap.
+    """
+
+    def __init__(self) -> None:
+        self.last: int | None = None
+        self.missed = 0
+
+    def see(self, counter: int) -> int:
+        """Record ``counter``; returns how many messages were missed just before it."""
+        gap = counter - self.last - 1 if self.last is not None and counter > self.last + 1 else 0
+        self.missed += gap
+        self.last = counter
+        return gap
 
 
 class XelaFeed:
@@ -144,17 +179,18 @@ class XelaFeed:
                  units_per_second: float = 1000.0):
         self.assessor, self.encoder, self.sensor = assessor, encoder or TactileEncoder(), sensor
         self.units_per_second = units_per_second
-        self.last_counter: int | None = None
-        self.missed = 0  # counter gaps: messages the server sent that never arrived
+        self.gaps = CounterGaps()  # messages the server sent that never arrived
+
+    @property
+    def missed(self) -> int:
+        return self.gaps.missed
 
     def on_message(self, message: str | bytes | dict) -> int:
         """Handle one message; returns the number of frames pushed (0 or 1)."""
         for reading in parse_message(message):
             if reading.sensor != self.sensor:
                 continue
-            if self.last_counter is not None and reading.counter > self.last_counter + 1:
-                self.missed += reading.counter - self.last_counter - 1
-            self.last_counter = reading.counter
+            self.gaps.see(reading.counter)
             frame = self.encoder.encode(reading.counts)
             if frame is None:
                 return 0

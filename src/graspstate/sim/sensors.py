@@ -24,6 +24,7 @@ noiseless force readout would make the tactile stream an unrealistic shortcut.
 from __future__ import annotations
 
 import os
+import threading
 import sys
 from dataclasses import dataclass, fields
 
@@ -244,13 +245,14 @@ def gl_backend() -> type:
     return _BACKEND
 
 
-_CONTEXTS: dict[tuple[int, int], object] = {}
+_CONTEXTS: dict[tuple[int, int, int], object] = {}
 
 
 def _shared_context(width: int, height: int):
-    """One OpenGL context per frame size per process, reused by every trial: creating one (and
-    JIT-compiling Mesa's shaders for it) costs ~0.1 s, a tenth of a whole trial."""
-    key = (width, height)
+    """One OpenGL context per frame size per thread, reused by every trial: creating one (and
+    JIT-compiling Mesa's shaders for it) costs ~0.1 s, a tenth of a whole trial. Per thread
+    because an EGL context is current on one thread only (the twin renders on its own)."""
+    key = (threading.get_ident(), width, height)
     if key not in _CONTEXTS:
         _CONTEXTS[key] = gl_backend()(width, height)
     ctx = _CONTEXTS[key]

@@ -211,10 +211,15 @@ class GraspSession:
 
     ``command(width_mm, force_n)`` changes the grip at any time (clamped to the RG2's 0-110 mm and
     3-40 N); the width set-point moves at ``close_speed_mm_s``, the force limit applies at once.
+
+    ``external_lift=True`` (the digital twin): the stage lifts only when :meth:`start_lift` is
+    called (an arm command) and :meth:`stop_lift` freezes it; the session then runs for
+    ``max_duration_s`` instead of the protocol's duration.
     """
 
     def __init__(self, spec: ObjectSpec, width_mm: float, force_n: float, seed: int = 0,
-                 image_size: int = 112, config: TrialConfig = TrialConfig(), render: bool = True):
+                 image_size: int = 112, config: TrialConfig = TrialConfig(), render: bool = True,
+                 external_lift: bool = False, max_duration_s: float | None = None):
         self.spec, self.config, self.seed = spec, config, int(seed)
         rng = np.random.default_rng(self.seed)
         self.variation = SceneVariation.draw(rng, config.random_colours, config.size_jitter)
@@ -243,10 +248,11 @@ class GraspSession:
 
         dt_ms = 1000.0 * m.opt.timestep
         self._dt_ms = dt_ms
-        self._total_steps = int(round(config.duration_s * 1000.0 / dt_ms))
-        n_cam = int(np.floor(config.duration_s * config.camera_hz + 1e-9)) + 1
+        duration = max_duration_s if external_lift and max_duration_s else config.duration_s
+        self._total_steps = int(round(duration * 1000.0 / dt_ms))
+        n_cam = int(np.floor(duration * config.camera_hz + 1e-9)) + 1
         self._camera_steps = np.rint(np.arange(n_cam) * 1000.0 / config.camera_hz / dt_ms).astype(int)
-        tac_t = (np.arange(int(config.duration_s * config.tactile_hz) + 1) + 0.5) * 1000.0 / config.tactile_hz
+        tac_t = (np.arange(int(duration * config.tactile_hz) + 1) + 0.5) * 1000.0 / config.tactile_hz
         tac = np.rint(tac_t / dt_ms).astype(int)
         self._tactile_steps = tac[tac <= self._camera_steps[-1]]
         self._next_camera = 0
@@ -260,12 +266,51 @@ class GraspSession:
         self._rest_extent = self._object_extent_x()
         self._rest_z = self._object_z()
         self._lift_ref: tuple[float, float] | None = None
+        # lift start (s) and speed; external lifts start on start_lift(), a stop freezes the stage
+        self._lift_t0: float | None = None if external_lift else config.lift_start_s
+        self._lift_speed, self._lift_mm = config.lift_speed_mm_s, config.lift_mm
+        self._lift_frozen_mm: float | None = None
         self._slip_hist: list[tuple[float, float]] = []
         self.max_slip_mm = 0.0
         self.peak_deformation_mm = 0.0
         self._last_state: GraspState | None = None
 
     # ------------------------------------------------------------------ commands
+    def start_lift(self, dz_mm: float | None = None, speed_mm_s: float | None = None) -> None:
+        """Begin lifting now (external lifts): ``dz_mm`` at ``speed_mm_s`` (default: the config's)."""
+        if self._lift_t0 is not None and self._lift_frozen_mm is None:
+            return  # already lifting
+        self._lift_mm = self.config.lift_mm if dz_mm is None else float(dz_mm)
+        self._lift_speed = self.config.lift_speed_mm_s if speed_mm_s is None else float(speed_mm_s)
+        self._lift_t0, self._lift_frozen_mm = self.time_s, None
+
+    def stop_lift(self) -> None:
+        """Freeze the stage at its current set-point (an arm stop)."""
+        if self._lift_frozen_mm is None:
+            self._lift_frozen_mm = self._lift_setpoint_mm()
+
+    @property
+    def gripper_moving(self) -> bool:
+        """The width set-point is still travelling to the commanded width (an RG2 reports busy)."""
+        return abs(self._width_setpoint - self.command_width_mm) > 0.01
+
+    @property
+    def start_gap_mm(self) -> float:
+        """Where the fingers start: ``approach_margin_mm`` outside the object."""
+        return self._start_gap
+
+    @property
+    def lifting(self) -> bool:
+        """The lift has begun (it may have finished or been stopped since)."""
+        return self._lift_t0 is not None and self.time_s >= self._lift_t0
+
+    def _lift_setpoint_mm(self) -> float:
+        if self._lift_frozen_mm is not None:
+            return self._lift_frozen_mm
+        if self._lift_t0 is None:
+            return 0.0
+        return float(np.clip((self.time_s - self._lift_t0) * self._lift_speed, 0.0, self._lift_mm))
+
     def command(self, width_mm: float, force_n: float) -> None:
         """New target width and force limit (clamped to the gripper's range)."""
         self.command_width_mm, self.command_force_n = clamp_command(width_mm, force_n)
@@ -309,9 +354,9 @@ class GraspSession:
         t, c = self.time_s, self.config
         if t < c.close_start_s:
             return 0
-        if t < c.lift_start_s:
+        if not self.lifting:
             return 1
-        return 2 if t < c.lift_end_s else 3
+        return 2 if t < self._lift_t0 + self._lift_mm / self._lift_speed and self._lift_frozen_mm is None else 3
 
     # ------------------------------------------------------------------ stepping
     def _set_points(self) -> None:
@@ -322,14 +367,13 @@ class GraspSession:
         q = width_to_joint(self._width_setpoint)
         self.data.ctrl[self._act["finger_left"]] = q
         self.data.ctrl[self._act["finger_right"]] = q
-        lift = float(np.clip((t - c.lift_start_s) * c.lift_speed_mm_s, 0.0, c.lift_mm))
-        self.data.ctrl[self._act["lift"]] = lift / 1000.0
+        self.data.ctrl[self._act["lift"]] = self._lift_setpoint_mm() / 1000.0
 
     def _track(self) -> None:
         """Slip and deformation bookkeeping (called at every sensor sample)."""
         deformation = max(0.0, self._rest_extent - self._object_extent_x())
         self.peak_deformation_mm = max(self.peak_deformation_mm, deformation)
-        if self.time_s >= self.config.lift_start_s:
+        if self.lifting:
             if self._lift_ref is None:
                 self._lift_ref = (self._stage_mm(), self._object_z())
             slip = (self._stage_mm() - self._lift_ref[0]) - (self._object_z() - self._lift_ref[1])
@@ -347,8 +391,7 @@ class GraspSession:
             if t_now > old[0]:
                 speed = (slip - old[1]) / (t_now - old[0])
         in_contact = self._touching(self.pad.geom_id) and self._touching(self._pad_right)
-        lifting = self.time_s >= c.lift_start_s
-        if lifting and (speed > c.slip_speed_threshold_mm_s or not in_contact):
+        if self.lifting and (speed > c.slip_speed_threshold_mm_s or not in_contact):
             state = SLIDING
         elif deformation > self.spec.damage_limit_mm:
             state = EXCESSIVE
