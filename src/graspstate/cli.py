@@ -301,6 +301,7 @@ def _add_control(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", help="output folder (default: RUN/control)")
     p.add_argument("--force-quantum", type=float, help="quantise force commands (2 = the older RG2)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--view", metavar="F.rrd|spawn|URL", help="live view to Rerun: a .rrd file, a spawned viewer or a gRPC URL")
 
 
 @command("control", "closed-loop grasp adjustment in the simulator, with and without adjustment (PNG + JSON)")
@@ -325,13 +326,25 @@ def _control_run(args, config) -> int:
         if args.controller and len(args.controller) > 1:
             print("one --controller with --object (its run is drawn against the one without adjustment)", file=sys.stderr)
             return 2
-        result = run_control(args.run, args.object, args.start, (args.controller or ["adaptive"])[0], args.out, config)
+        view = _open_view(args.view)
+        try:
+            result = run_control(args.run, args.object, args.start, (args.controller or ["adaptive"])[0], args.out,
+                                 config, view=view)
+        finally:
+            if view is not None:
+                view.close()
         for row in result["scores"]:
             print(row)
         print(f"plot: {result['png']}\ntraces: {result['json']}")
         return 0
     starts = [args.start] if args.start else list(STARTS)
-    result = run_batch(args.run, None, starts, args.controller or list(DEFAULT_CONTROLLERS), args.out, config)
+    view = _open_view(args.view)
+    try:
+        result = run_batch(args.run, None, starts, args.controller or list(DEFAULT_CONTROLLERS), args.out, config,
+                           view=view)
+    finally:
+        if view is not None:
+            view.close()
     print(summary_markdown(result["summary"]))
     print(f"plots: {', '.join(result['pngs'])}")
     return 0
@@ -354,6 +367,128 @@ def _demo(args) -> int:
         print(f"graspstate demo: {exc}", file=sys.stderr)
         return 2
     run_demo(config)
+    return 0
+
+
+# ------------------------------------------------------------------ rig: live, record, twin
+
+
+def _rig_errors(name: str, fn: Handler) -> Handler:
+    """A rig that cannot be used (unreachable, busy, bad config) is one line on stderr, exit 2."""
+
+    def wrapped(args) -> int:
+        from graspstate.hardware.transport import RigError
+
+        try:
+            return fn(args)
+        except (RigError, ValueError, KeyError, FileNotFoundError) as exc:
+            print(f"graspstate {name}: {exc}", file=sys.stderr)
+            return 2
+
+    return wrapped
+
+
+def _open_view(target: str | None):
+    if not target:
+        return None
+    from graspstate.rig.view import LiveView
+
+    return LiveView(target)
+
+
+def _add_live(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--rig", required=True, help="rig.yaml (or the twin's twin.yaml)")
+    p.add_argument("--run", required=True, help="training run folder (best/, stats.json, split.json)")
+    p.add_argument("--object", action="append", help="repeatable; default: the run's held-out objects")
+    p.add_argument("--start", choices=["sliding", "excessive"], help="preset (default: both)")
+    p.add_argument("--controller", action="append", choices=["hold", "paper", "paper-corrected", "adaptive"],
+                   help="repeatable; default paper, paper-corrected and adaptive (each drawn against hold)")
+    p.add_argument("--out", help="output folder (default RUN/live)")
+    p.add_argument("--seed", type=int, default=0, help="the twin's scene seed (as graspstate control's)")
+    p.add_argument("--view", metavar="F.rrd|spawn|URL", help="live view to Rerun: a .rrd file, a spawned viewer or a gRPC URL")
+
+
+@command("live", "closed-loop grasp adjustment on a rig (real or twin): Figs. 7-8 curves (PNG + JSON)")
+@arguments(_add_live)
+def _live(args) -> int:
+    return _rig_errors("live", _live_run)(args)
+
+
+def _live_run(args) -> int:
+    from pathlib import Path
+
+    from graspstate.control.experiments import DEFAULT_CONTROLLERS, STARTS, ExperimentConfig, summary_markdown
+    from graspstate.rig.config import RigConfig
+    from graspstate.rig.live import run_live
+    from graspstate.runs import load_run
+
+    rig = RigConfig.from_yaml(args.rig)
+    loaded = load_run(args.run)
+    view = _open_view(args.view)
+    try:
+        result = run_live(rig, loaded, args.object, [args.start] if args.start else list(STARTS),
+                          args.controller or list(DEFAULT_CONTROLLERS), Path(args.out) if args.out else loaded.path / "live",
+                          ExperimentConfig(force_quantum_n=rig.rg2.force_quantum_n, seed=args.seed), view=view)
+    finally:
+        if view is not None:
+            view.close()
+    if result["summary"]:
+        print(summary_markdown(result["summary"]))
+    tick = result["loop_tick"]
+    if tick:
+        print(f"loop tick (sensor read -> command sent): median {tick['median_ms']:.2f} ms, p95 {tick['p95_ms']:.2f} ms")
+    print(f"plots: {', '.join(result['pngs'])}")
+    return 0
+
+
+def _add_record(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--rig", required=True, help="rig.yaml (or the twin's twin.yaml)")
+    p.add_argument("--presets", required=True, help="presets.yaml: per object, the widths/forces (and labels) to record")
+    p.add_argument("--out", required=True, help="dataset root (GSA layout); existing cases are kept and skipped")
+    p.add_argument("--image-size", type=int, default=112, help="camera frames are cropped and resized to this (default 112)")
+
+
+@command("record", "grasp-and-lift trials at preset widths/forces on a rig, written atomically in the GSA layout")
+@arguments(_add_record)
+def _record(args) -> int:
+    return _rig_errors("record", _record_run)(args)
+
+
+def _record_run(args) -> int:
+    from graspstate.rig.config import RigConfig
+    from graspstate.rig.record import record
+
+    rows = record(RigConfig.from_yaml(args.rig), args.presets, args.out, args.image_size)
+    written = sum(1 for r in rows if r.get("path"))
+    print(f"{written} case(s) written, {sum(1 for r in rows if r.get('skipped'))} already there, "
+          f"{sum(1 for r in rows if r.get('fault'))} failed; root {args.out}")
+    return 0 if not any(r.get("fault") for r in rows) else 1
+
+
+def _add_twin(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", help="twin.yaml (its twin: mapping; default: TwinConfig's defaults)")
+    p.add_argument("--ports-file", help="write the bound ports here as JSON (useful with port 0)")
+    p.add_argument("--duration", type=float, help="serve this many seconds, then exit (default: until Ctrl-C)")
+    p.add_argument("--view", metavar="F.rrd|spawn|URL", help="log the twin's camera, taxels and true state to Rerun")
+
+
+@command("twin", "the digital twin: the MuJoCo rig in real time over the rig's protocols (XELA, RG2, camera, arm)")
+@arguments(_add_twin)
+def _twin(args) -> int:
+    return _rig_errors("twin", _twin_run)(args)
+
+
+def _twin_run(args) -> int:
+    from graspstate.rig.twin import TwinConfig, load_twin_config, serve_twin
+
+    config = load_twin_config(args.config) if args.config else TwinConfig()
+    view = _open_view(args.view)
+    try:
+        stats = serve_twin(config, args.ports_file, args.duration, view=view)
+    finally:
+        if view is not None:
+            view.close()
+    print("twin stopped: " + ", ".join(f"{k} {v}" for k, v in stats.items()))
     return 0
 
 

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from graspstate.control.policies import GripperCommand, GripperLimits
+from graspstate.domain import GripperCommand, GripperLimits
 from graspstate.hardware import rg2
 from graspstate.hardware.xela import TactileEncoder, XelaFeed, XelaMessageError, parse_message
 
@@ -38,7 +38,7 @@ def test_parse_message_formats():
 @pytest.mark.parametrize("bad, match", [
     ("{not json", "not JSON"),
     (json.dumps({"message": 1, "1": {"time": 1.0, "taxels": 16, "data": "12,34"}}), "2 values, expected 48"),
-    (json.dumps({"message": 1, "1": {"time": 1.0, "taxels": 24, "data": "00"}}), "24; this rig's pad has 16"),
+    (json.dumps({"message": 1, "1": {"time": 1.0, "taxels": 24, "data": "00"}}), "1 values, expected 72"),
     (json.dumps({"message": 1, "1": {"time": 1.0, "data": ",".join(["ZZZZ"] * 48)}}), "not hexadecimal"),
     (json.dumps({"message": 1, "1": {"time": "now", "data": ",".join(["0000"] * 48)}}), "time: expected a number"),
     (json.dumps({"message": 1.5, "1": {"time": 1.0, "data": ",".join(["0000"] * 48)}}), "integer counter"),
@@ -74,9 +74,14 @@ def test_feed_encodes_against_the_baseline_and_counts_missed_messages():
 
 def test_rg2_grip_frame_matches_the_hand_assembled_bytes():
     frame = rg2.grip_request(1, GripperCommand(66.0, 5.0))
-    # MBAP: tid 1, protocol 0, length 13, unit 65 | fc 16, start 0, 3 registers, 6 bytes | 50, 660, 1
-    assert frame.hex() == "0001" "0000" "000d" "41" "10" "0000" "0003" "06" "0032" "0294" "0001"
-    assert rg2.command_registers(GripperCommand(200.0, 1.0)) == [30, 1100, 1]  # clamped to 3 N / 110 mm
+    # MBAP: tid 1, protocol 0, length 13, unit 65 | fc 16, start 0, 3 registers, 6 bytes | 50, 660, 16
+    assert frame.hex() == "0001" "0000" "000d" "41" "10" "0000" "0003" "06" "0032" "0294" "0010"
+    # control 1 (no fingertip offset) on request; control 8 alone is a stop
+    assert rg2.grip_request(1, GripperCommand(66.0, 5.0), control=rg2.CONTROL_GRIP).hex().endswith("0001")
+    assert rg2.stop_request(2).hex() == "0002" "0000" "0009" "41" "10" "0002" "0001" "02" "0008"
+    with pytest.raises(ValueError, match="grip control"):
+        rg2.command_registers(GripperCommand(50.0, 5.0), control=rg2.CONTROL_STOP)
+    assert rg2.command_registers(GripperCommand(200.0, 1.0)) == [30, 1100, 16]  # clamped to 3 N / 110 mm
     assert rg2.command_registers(GripperCommand(50.0, 5.0), GripperLimits(force_quantum_n=2.0))[0] == 60
 
 
@@ -95,6 +100,51 @@ def test_rg2_replies_are_decoded_and_checked():
         rg2.check_write_reply(bytes.fromhex("0001" "0000" "0006" "41" "10" "0000" "0002"), 1, 0, 3)
     with pytest.raises(ValueError, match="0-65535"):
         rg2.write_registers_request(1, 0, [70000])
+
+
+def test_rg2_full_state_block_reads_offset_width_and_status():
+    assert rg2.full_state_request(3).hex() == "0003" "0000" "0006" "41" "03" "0102" "0012"  # 258, 18 registers
+    regs = [0] * rg2.STATE_COUNT
+    regs[258 - 258], regs[267 - 258], regs[268 - 258], regs[275 - 258] = 80, 740, 0b0000110, 580
+    reply = bytes.fromhex("0003" "0000" "0027" "41" "03" "24") + b"".join(v.to_bytes(2, "big") for v in regs)
+    state = rg2.decode_full_state(reply, 3)
+    assert (state.fingertip_offset_mm, state.width_mm, state.width_with_offset_mm) == (8.0, 74.0, 58.0)
+    assert state.grip_detected and not state.busy and state.safety_bits == 0b1 and state.gap_mm == 58.0
+    with pytest.raises(rg2.ModbusError, match="expected 18 registers"):
+        rg2.RG2State.from_block([0] * 3)
+
+
+def test_several_sensors_of_different_taxel_counts_and_uncalibrated_entries():
+    counts24 = np.arange(72).reshape(24, 3) + 30000
+    message = {"message": 3, "time": 1.0, "sensors": 2,
+               "1": {"sensor": "1", "time": 1.0, "model": "uSPa44", "taxels": 16,
+                     "data": ",".join(f"{v:04X}" for v in BASE.reshape(-1)), "calibrated": []},
+               "2": {"sensor": "2", "time": 1.0, "model": "uSPa46", "taxels": 24,
+                     "data": ",".join(f"{v:04X}" for v in counts24.reshape(-1)), "calibrated": None}}
+    r1, r2 = parse_message(json.dumps(message))
+    assert (r1.taxels, r2.taxels) == (16, 24) and r1.calibrated is None and r2.calibrated is None
+    np.testing.assert_array_equal(r2.counts, counts24)
+    sink = _Sink()
+    feed = XelaFeed(sink, TactileEncoder(baseline_frames=1), sensor="1")
+    assert feed.on_message(json.dumps(message)) == 0 and feed.on_message(json.dumps({**message, "message": 4})) == 1
+    with pytest.raises(XelaMessageError, match="24 taxels; this rig's pad has 16"):
+        XelaFeed(sink, TactileEncoder(baseline_frames=1), sensor="2").on_message(json.dumps(message))
+    with pytest.raises(XelaMessageError, match="calibrated: expected a list"):
+        parse_message(json.dumps({"message": 1, "1": {**message["1"], "calibrated": "none"}}))
+
+
+def test_hardware_imports_no_controller_code():
+    import ast
+    from pathlib import Path
+
+    import graspstate.hardware as hw
+
+    for path in Path(hw.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+            assert not any(n.startswith(("graspstate.control", "graspstate.rig", "graspstate.training"))
+                           for n in names), f"{path.name} imports {names}"
 
 
 def test_feed_drives_a_real_assessor():

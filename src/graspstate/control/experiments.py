@@ -188,8 +188,9 @@ def _torch_threads(threads: int | None):
 
 
 def run_closed_loop(spec, assessor: GraspStateAssessor, controller: Controller, start: str,
-                    config: ExperimentConfig = ExperimentConfig(), trial_config=None) -> TrialTrace:
-    """One trial of ``controller`` from the ``start`` preset on object ``spec``; ``hold`` = no adjustment."""
+                    config: ExperimentConfig = ExperimentConfig(), trial_config=None, view=None) -> TrialTrace:
+    """One trial of ``controller`` from the ``start`` preset on object ``spec``; ``hold`` = no adjustment.
+    ``view``: a live view (``graspstate.rig.view.LiveView``) that gets every tick."""
     width, force = config.preset(spec, start)
     command = controller.reset(width, force)
     assessor.reset()
@@ -217,6 +218,9 @@ def run_closed_loop(spec, assessor: GraspStateAssessor, controller: Controller, 
             trace.true_state.append(s.state)
             trace.phase.append(s.phase)
             trace.latency_ms.append(decision.latency_s * 1000.0 if decision else float("nan"))
+            if view is not None:
+                view.log_tick(tick.time_ms / 1000.0, tick.frame, pixels[-1] if len(pixels) else None, decision,
+                              command, s.width_mm, true_state=s.state)
         trace.outcome = session.outcome().as_dict()
     return trace
 
@@ -315,11 +319,11 @@ def _atomic_text(path: Path, text: str) -> None:
 
 
 def compare_on_object(run: Run, spec, start: str, controllers: Sequence[str], out: Path,
-                      config: ExperimentConfig = ExperimentConfig(), trial_config=None) -> list[TrialTrace]:
+                      config: ExperimentConfig = ExperimentConfig(), trial_config=None, view=None) -> list[TrialTrace]:
     """``hold`` plus each controller from one preset on one object: traces JSON and one PNG."""
     limits = GripperLimits(force_quantum_n=config.force_quantum_n)
     assessor = run_assessor(run)
-    traces = [run_closed_loop(spec, assessor, create_controller(name, limits), start, config, trial_config)
+    traces = [run_closed_loop(spec, assessor, create_controller(name, limits), start, config, trial_config, view)
               for name in ("hold", *[c for c in controllers if c != "hold"])]
     stem = f"{spec.name}_{start}"
     plot_traces(traces, out / f"{stem}.png",
@@ -330,12 +334,12 @@ def compare_on_object(run: Run, spec, start: str, controllers: Sequence[str], ou
 
 
 def run_control(run: Path | str, object_name: str, start: str, controller: str = "adaptive",
-                out: Path | str | None = None, config: ExperimentConfig = ExperimentConfig()) -> dict:
+                out: Path | str | None = None, config: ExperimentConfig = ExperimentConfig(), view=None) -> dict:
     """``graspstate control --object``: one object and start, with and without adjustment."""
     loaded = load_run(run)
     spec = load_catalogue().get(object_name)
     out = Path(out) if out is not None else loaded.path / "control"
-    traces = compare_on_object(loaded, spec, start, [controller], out, config)
+    traces = compare_on_object(loaded, spec, start, [controller], out, config, view=view)
     return {"png": str(out / f"{spec.name}_{start}.png"), "json": str(out / f"{spec.name}_{start}.json"),
             "scores": [t.scores() for t in traces]}
 
@@ -343,7 +347,7 @@ def run_control(run: Path | str, object_name: str, start: str, controller: str =
 def run_batch(run: Path | str, objects: Sequence[str] | None = None, starts: Sequence[str] = STARTS,
               controllers: Sequence[str] = DEFAULT_CONTROLLERS, out: Path | str | None = None,
               config: ExperimentConfig = ExperimentConfig(), trial_config=None, progress: bool = True,
-              loaded: Run | None = None) -> dict:
+              loaded: Run | None = None, view=None) -> dict:
     """Every held-out object (default: the run's test split) x start x controller, plus ``hold``."""
     loaded = loaded or load_run(run)
     catalogue = load_catalogue()
@@ -358,7 +362,7 @@ def run_batch(run: Path | str, objects: Sequence[str] | None = None, starts: Seq
     rows, pngs = [], []
     jobs = [(spec, start) for spec in specs for start in starts]
     for spec, start in tqdm(jobs, desc="closed loop", unit="preset", disable=not progress):
-        traces = compare_on_object(loaded, spec, start, controllers, out, config, trial_config)
+        traces = compare_on_object(loaded, spec, start, controllers, out, config, trial_config, view)
         rows += [t.scores() for t in traces]
         pngs.append(str(out / f"{spec.name}_{start}.png"))
     summary = summarise(rows)

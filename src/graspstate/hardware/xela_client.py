@@ -146,11 +146,11 @@ class XelaClient:
         if not readings:
             self.welcomed = True  # Welcome (or a message without sensors)
             return
+        self.gaps.see(readings[0].counter)  # one counter per message, whichever sensors it carries
         for reading in readings:
             if reading.sensor != self.sensor:
                 self.counters["other_sensors"] += 1
                 continue
-            self.gaps.see(reading.counter)
             with self._arrived:
                 if len(self._queue) == self._queue.maxlen:
                     self.counters["dropped"] += 1

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from graspstate.domain import GripperLimits
+from graspstate.domain import GripperLimits, tactile_to_pixels
 from graspstate.hardware.arm import TwinArmClient, URArm
 from graspstate.hardware.camera import Camera
 from graspstate.hardware.rg2_client import RG2Client
@@ -24,7 +24,7 @@ class TactileDecoder:
     """XELA reading -> uint8 [4, 4, 3] pixels, or None while the raw encoder learns its baseline.
 
     ``calibrated``: the server's forces (N) through the simulator's pixel scale
-    (:func:`graspstate.sim.sensors.tactile_to_image`), which is what the simulated datasets hold;
+    (:func:`graspstate.domain.tactile_to_pixels`), which is what the simulated datasets hold;
     ``raw``: counts against the unloaded baseline (:class:`~graspstate.hardware.xela.TactileEncoder`),
     whose scale must match how a real dataset was encoded.
     """
@@ -38,11 +38,9 @@ class TactileDecoder:
             return self.raw.encode(reading.counts)
         if reading.calibrated is None:
             raise RigError(f"XELA sensor {reading.sensor!r} sends no calibrated values; set xela.encoding: raw")
-        from graspstate.sim.sensors import tactile_to_image
-
         if reading.taxels != 16:
             raise RigError(f"XELA sensor {reading.sensor!r} has {reading.taxels} taxels; this rig's pad has 16 (4x4)")
-        return tactile_to_image(reading.calibrated.reshape(4, 4, 3))
+        return tactile_to_pixels(reading.calibrated.reshape(4, 4, 3))
 
 
 class Rig:

@@ -33,12 +33,21 @@ import numpy as np
 
 from graspstate.control.assessor import GraspStateAssessor
 from graspstate.control.experiments import (
-    DEFAULT_CONTROLLERS, STARTS, ExperimentConfig, TrialTrace, jpeg_roundtrip, plot_traces, summarise,
+    DEFAULT_CONTROLLERS, STARTS, ExperimentConfig, TrialTrace, jpeg_roundtrip, plot_traces, run_assessor, summarise,
     summary_markdown,
 )
-from graspstate.control.policies import Controller, GripperLimits, create_controller
+from graspstate.control.policies import Controller, create_controller
+from graspstate.domain import GripperLimits
 from graspstate.rig.config import RigConfig
 from graspstate.rig.devices import Rig
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C during a trial, carrying what the trial recorded up to then."""
+
+    def __init__(self, trace: TrialTrace, extras: dict):
+        super().__init__("interrupted")
+        self.trace, self.extras = trace, extras
 
 
 def _atomic_text(path: Path, text: str) -> None:
@@ -61,11 +70,14 @@ def _fault(rig: Rig, trace: TrialTrace, extras: dict, message: str) -> None:
           file=sys.stderr)
 
 
-def run_trial(rig: Rig, assessor: GraspStateAssessor, controller: Controller, object_name: str, start: str,
+def run_trial(rig: Rig, assessor: GraspStateAssessor | None, controller: Controller, object_name: str, start: str,
               width_mm: float, force_n: float, seed: int = 0, view=None,
-              on_tick: Callable[[int], None] | None = None) -> tuple[TrialTrace, dict]:
+              on_tick: Callable[[int], None] | None = None, recorder=None) -> tuple[TrialTrace, dict]:
     """One grasp-and-lift trial with ``controller``; returns its trace and the loop's own record
-    (tick times sensor read -> command sent, stale ticks, events, fault)."""
+    (tick times sensor read -> command sent, stale ticks, events, fault).
+
+    ``assessor=None`` runs the protocol without assessing (``record``); ``recorder`` then gets
+    every frame: ``recorder.tactile(pixels, stamp_s)`` and ``recorder.visual(frame, stamp_s)``."""
     cfg = rig.config
     proto, safety = cfg.protocol, cfg.safety
     close_tick, lift_tick, end_tick = proto.tick(proto.close_at_s), proto.tick(proto.lift_at_s), proto.end_tick
@@ -73,7 +85,8 @@ def run_trial(rig: Rig, assessor: GraspStateAssessor, controller: Controller, ob
     extras: dict = {"tick_ms": [], "stale_ticks": 0, "sync_timeouts": 0, "deferred_busy": 0, "events": [], "fault": None,
                     "interrupted": False, "ticks": [], "status": [], "capture_s": [], "stamp_s": []}
     command = controller.reset(width_mm, force_n)
-    assessor.reset()
+    if assessor is not None:
+        assessor.reset()
     t0 = rig.prepare(object_name, seed)
     rig.camera.skip_pending()
     rig.tactile.drain()
@@ -101,13 +114,20 @@ def run_trial(rig: Rig, assessor: GraspStateAssessor, controller: Controller, ob
                 extras["sync_timeouts"] += 1
             for reading in rig.tactile.drain():
                 pixels = rig.decoder(reading)
-                if pixels is not None:
+                if pixels is None:
+                    continue
+                if recorder is not None:
+                    recorder.tactile(pixels, reading.time_s)
+                if assessor is not None:
                     assessor.push_tactile(jpeg_roundtrip(pixels, cfg.tactile_jpeg_quality), reading.time_s * 1000.0)
             if not rig.tactile.connected or rig.tactile.age_s() > safety.lost_s:
                 why = "connection closed" if not rig.tactile.connected else f"no reading for {rig.tactile.age_s():.2f} s"
                 _fault(rig, trace, extras, f"XELA server {cfg.xela.url}: {why}")
                 break
-            decision = assessor.push_visual(jpeg_roundtrip(frame.frame, cfg.camera.jpeg_quality), stamp * 1000.0)
+            if recorder is not None:
+                recorder.visual(frame.frame, stamp)
+            decision = None if assessor is None else \
+                assessor.push_visual(jpeg_roundtrip(frame.frame, cfg.camera.jpeg_quality), stamp * 1000.0)
             stale = rig.tactile.age_s() > safety.stale_s or time.monotonic() - frame.received > safety.stale_s
             extras["stale_ticks"] += int(stale)
             state = decision.state if decision is not None and not stale else None
@@ -124,8 +144,8 @@ def run_trial(rig: Rig, assessor: GraspStateAssessor, controller: Controller, ob
                     extras["deferred_busy"] += 1  # a busy RG2 ignores grips: send it next tick
             extras["tick_ms"].append((time.perf_counter() - started) * 1000.0)
             if gripped and not lifted and n >= lift_tick - 1:
-                # sent one tick ahead: the twin (and a real arm) starts moving on its next tick,
-                # which is when the simulator's protocol lifts
+                # the simulator's protocol lifts from lift_at_s, between two ticks; sent one tick
+                # ahead, the arm (the twin's: at its next physics step) starts half a tick early
                 rig.arm.lift(proto.lift_mm, proto.lift_speed_mm_s)
                 lifted = True
                 extras["events"].append(f"lift sent at tick {n}")
@@ -137,11 +157,11 @@ def run_trial(rig: Rig, assessor: GraspStateAssessor, controller: Controller, ob
             trace.predicted.append(-1 if decision is None or stale else decision.state)
             trace.latency_ms.append(decision.latency_s * 1000.0 if decision else float("nan"))
             extras["ticks"].append(n)
-            extras["status"].append("stale" if stale else assessor.status)
+            extras["status"].append("stale" if stale else assessor.status if assessor is not None else "recording")
             extras["capture_s"].append(frame.time_s)
             extras["stamp_s"].append(stamp)
             if view is not None:
-                view.log_tick(stamp, frame.frame, assessor_tactile(assessor), decision, command, gap)
+                view.log_tick(stamp, frame.frame, assessor_tactile(assessor) if assessor else None, decision, command, gap)
             if on_tick is not None:
                 on_tick(n)
             if n >= end_tick:
@@ -149,10 +169,17 @@ def run_trial(rig: Rig, assessor: GraspStateAssessor, controller: Controller, ob
     except KeyboardInterrupt:
         extras["interrupted"] = True
         _fault(rig, trace, extras, "interrupted (Ctrl-C)")
-        raise
-    finally:
-        _attach_truth(rig, trace, extras)
+        _truth_or_note(rig, trace, extras)
+        raise Interrupted(trace, extras) from None
+    _truth_or_note(rig, trace, extras)
     return trace, extras
+
+
+def _truth_or_note(rig: Rig, trace: TrialTrace, extras: dict) -> None:
+    try:
+        _attach_truth(rig, trace, extras)
+    except Exception as exc:  # noqa: BLE001 - a lost twin must not hide the trial's own outcome
+        extras["events"].append(f"no ground truth: {exc}")
 
 
 def assessor_tactile(assessor: GraspStateAssessor) -> np.ndarray | None:
@@ -171,10 +198,12 @@ def _attach_truth(rig: Rig, trace: TrialTrace, extras: dict) -> None:
     cols = truth["columns"]
     rows = truth["rows"]
     state_col, phase_col = cols.index("state"), cols.index("phase")
+    extras["truth_rows"] = []
     for n in extras["ticks"]:
         row = rows[min(n, len(rows) - 1)]
         trace.true_state.append(int(row[state_col]))
         trace.phase.append(int(row[phase_col]))
+        extras["truth_rows"].append(row[1:])  # the simulator's STATE_COLUMNS (without the publish time)
     trace.outcome = truth["outcome"] or {}
 
 
@@ -191,7 +220,7 @@ def run_live(rig_config: RigConfig, loaded, objects: Sequence[str] | None = None
              out: Path | str = "runs/live", config: ExperimentConfig = ExperimentConfig(),
              view=None, on_tick: Callable[[int], None] | None = None, rig: Rig | None = None) -> dict:
     """Every object x start x (``hold`` + controllers) on the rig; PNG + JSON per object and start,
-    ``live.json``/``live.md`` with the summary. ``loaded``: a run (``load_run``) with model, stats, spec."""
+    ``live.json``/``live.md`` with the summary. ``loaded``: a :class:`graspstate.runs.Run` (``load_run``)."""
     from graspstate.control.experiments import _torch_threads
     from graspstate.sim.objects import load_catalogue
 
@@ -214,10 +243,11 @@ def run_live(rig_config: RigConfig, loaded, objects: Sequence[str] | None = None
                     traces = []
                     for cname in ("hold", *[c for c in controllers if c != "hold"]):
                         try:
-                            trace, extras = run_trial(rig, loaded.assessor(), create_controller(cname, limits), name,
+                            trace, extras = run_trial(rig, run_assessor(loaded), create_controller(cname, limits), name,
                                                       start, width, force, config.seed, view, on_tick)
-                        except KeyboardInterrupt:
+                        except Interrupted as stop:
                             result["interrupted"] = True
+                            traces_all.append({**asdict(stop.trace), "loop": stop.extras})
                             raise
                         traces.append(trace)
                         ticks += extras["tick_ms"]

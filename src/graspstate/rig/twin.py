@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from graspstate.domain import GripperCommand, tactile_to_pixels
 from graspstate.hardware import rg2
 from graspstate.control.experiments import encode_jpeg
 from graspstate.rig.twin_servers import LineServer, MjpegServer, ModbusServer, XelaServer
@@ -87,10 +88,10 @@ class TwinConfig:
 class Twin:
     """Start with :meth:`start` (servers + the real-time physics thread), stop with :meth:`stop`."""
 
-    def __init__(self, config: TwinConfig = TwinConfig(), catalogue=None):
+    def __init__(self, config: TwinConfig = TwinConfig(), catalogue=None, view=None):
         from graspstate.sim.objects import load_catalogue
 
-        self.config = config
+        self.config, self.view = config, view
         self.catalogue = catalogue or load_catalogue()
         self.trial_config = config.trial_config()
         self.period_s = 1.0 / self.trial_config.camera_hz
@@ -106,6 +107,7 @@ class Twin:
         self._message = 0
         self.error: Exception | None = None
         self.busy_override = False  # a fault the tests inject: the RG2 reports busy regardless
+        self.mute_tactile = False  # another: the XELA server stays connected but sends nothing
         self.xela = XelaServer(config.host, config.xela_port)
         self.modbus = ModbusServer(config.host, config.modbus_port, config.unit, self._on_modbus_write, self._registers)
         self.camera = MjpegServer(config.host, config.camera_port)
@@ -277,6 +279,8 @@ class Twin:
         base = self.trial_config.time_base_ms
         for forces, t_ms in zip(tick.tactile, tick.tactile_times_ms):
             self._message += 1
+            if self.mute_tactile:
+                continue
             self.xela.publish(self._xela_message(forces, t0 + (t_ms - base) / 1000.0))
             self.counters["tactile_messages"] += 1
         if tick.frame is not None:
@@ -295,6 +299,11 @@ class Twin:
             self._stage_mm, self._lifting_now = s.stage_lift_mm, s.phase == 2
             self._truth.append({"row": [publish_at, *map(float, s.as_row())], "outcome": session.outcome().as_dict()})
         self.counters["ticks"] += 1
+        if self.view is not None:
+
+            taxels = tactile_to_pixels(tick.tactile[-1]) if len(tick.tactile) else None
+            self.view.log_tick(publish_at, tick.frame, taxels, None, GripperCommand(s.command_width_mm, s.command_force_n),
+                               s.width_mm, true_state=s.state)
 
     def _xela_message(self, forces: np.ndarray, t: float) -> str:
         c = self.config
@@ -346,9 +355,10 @@ def load_twin_config(path: Path | str) -> TwinConfig:
         raise ValueError(f"{path}: twin: {exc}") from exc
 
 
-def serve_twin(config: TwinConfig, ports_file: Path | str | None = None, duration_s: float | None = None) -> dict:
+def serve_twin(config: TwinConfig, ports_file: Path | str | None = None, duration_s: float | None = None,
+               view=None) -> dict:
     """Run the twin until Ctrl-C (or ``duration_s``); ``ports_file`` receives the bound ports as JSON."""
-    with Twin(config) as twin:
+    with Twin(config, view=view) as twin:
         if ports_file is not None:
             tmp = Path(ports_file).with_name(f".{Path(ports_file).name}.tmp")
             tmp.write_text(json.dumps(twin.ports))

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from graspstate.data.layout import LABELS
+from graspstate.domain import LABELS
 
 
 def taxel_map(pixels: np.ndarray, scale: int = 16) -> np.ndarray:

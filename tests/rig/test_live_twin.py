@@ -1,0 +1,154 @@
+"""``live`` against the twin: the same decisions as the in-process closed loop, through sockets only; faults."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from graspstate.control.experiments import ExperimentConfig, run_assessor, run_batch
+from graspstate.control.policies import create_controller
+from graspstate.hardware.transport import RigError
+from graspstate.rig.devices import Rig
+from graspstate.rig.live import run_live, run_trial
+from graspstate.sim.trial import TrialConfig
+from tests.rig.conftest import OBJECT, SHORT, constant_run, rig_for
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _start_twin_process(tmp_path: Path) -> tuple[subprocess.Popen, dict]:
+    cfg = tmp_path / "twin.yaml"
+    cfg.write_text(json.dumps({"twin": {"xela_port": 0, "modbus_port": 0, "camera_port": 0, "arm_port": 0,
+                                        "image_size": 16, "object": OBJECT, "trial": SHORT}}))
+    ports = tmp_path / "ports.json"
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src"), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    proc = subprocess.Popen([sys.executable, "-m", "graspstate", "twin", "--config", str(cfg), "--ports-file", str(ports)],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    end = time.monotonic() + 60
+    while not ports.exists():
+        if proc.poll() is not None or time.monotonic() > end:
+            proc.kill()
+            raise AssertionError(f"the twin did not start: {proc.stdout.read()}")
+        time.sleep(0.05)
+    return proc, json.loads(ports.read_text())
+
+
+class _Ports:
+    def __init__(self, ports):
+        self.ports = ports
+
+
+def test_live_against_a_twin_process_decides_as_the_in_process_loop(tmp_path, monkeypatch):
+    """Sliding start, hold and the paper's rule: the same commands tick by tick, the same successes."""
+    config = ExperimentConfig()
+    reference = run_batch("unused", [OBJECT], ["sliding"], ["paper"], tmp_path / "control", config,
+                          TrialConfig(**SHORT), progress=False, loaded=constant_run(0))
+    proc, ports = _start_twin_process(tmp_path)
+    try:
+        import graspstate.sim.trial as trial
+
+        def no_shortcut(*args, **kwargs):
+            raise AssertionError("live must reach the simulator through the twin's sockets only")
+
+        monkeypatch.setattr(trial.GraspSession, "__init__", no_shortcut)
+        monkeypatch.setattr(trial.GraspSession, "step_camera_tick", no_shortcut)
+        result = run_live(rig_for(_Ports(ports)), constant_run(0), [OBJECT], ["sliding"], ["paper"],
+                          tmp_path / "live", config)
+    finally:
+        proc.send_signal(2)
+        proc.wait(timeout=20)
+    ref = {(r["controller"]): r for r in reference["trials"]}
+    live = {(r["controller"]): r for r in result["trials"]}
+    assert set(live) == {"hold", "paper"}
+    for name in live:
+        assert live[name]["success"] == ref[name]["success"]
+        assert live[name]["final_width_mm"] == pytest.approx(ref[name]["final_width_mm"], abs=1.0)
+        assert live[name]["final_force_n"] == pytest.approx(ref[name]["final_force_n"], abs=1.0)
+    traces = json.loads((tmp_path / "live" / "live.json").read_text())["traces"]
+    paper = next(t for t in traces if t["controller"] == "paper")
+    assert paper["command_force_n"][-1] > paper["command_force_n"][0]  # the rule acted on "sliding"
+    twin = result["twin"]  # every socket carried the trial
+    assert twin["xela_sent"] > 100 and twin["camera_sent"] > 60 and twin["modbus_writes"] >= 2
+    assert twin["lifts"] == 2 and twin["resets"] >= 2
+    assert result["loop_tick"]["n"] > 50 and (tmp_path / "live" / f"{OBJECT}_sliding.png").is_file()
+
+
+def test_xela_server_stopping_mid_trial_stops_the_lift_and_holds_the_grasp(twin, capsys):
+    rig = Rig(rig_for(twin), 16).connect()
+    grips_at_fault = {}
+
+    def kill_xela(n):
+        if n == 18:
+            grips_at_fault["n"] = rig.gripper.counters["grips"]
+            twin.xela.stop()
+
+    try:
+        trace, extras = run_trial(rig, run_assessor(constant_run(0)), create_controller("paper"), OBJECT, "sliding",
+                                  59.0, 5.0, on_tick=kill_xela)
+        assert rig.gripper.counters["grips"] == grips_at_fault["n"]  # no gripper command after the fault
+    finally:
+        rig.close()
+    assert "XELA server" in extras["fault"] and extras["ticks"][-1] < 34
+    time.sleep(0.1)
+    assert twin.counters["arm_stops"] == 1
+    assert "lift stopped, grasp held" in capsys.readouterr().err
+
+
+def test_stale_tactile_data_holds_the_command(twin, tmp_path):
+    from graspstate.rig.view import LiveView
+
+    rig = Rig(rig_for(twin), 16).connect()
+
+    def mute(n):
+        twin.mute_tactile = 18 <= n < 24  # 200 ms without tactile data: stale, not yet lost
+
+    try:
+        with LiveView(tmp_path / "live.rrd") as view:
+            trace, extras = run_trial(rig, run_assessor(constant_run(0)), create_controller("paper"), OBJECT, "sliding",
+                                      59.0, 5.0, on_tick=mute, view=view)
+    finally:
+        rig.close()
+    assert extras["fault"] is None and extras["stale_ticks"] >= 2
+    stale = [i for i, s in enumerate(extras["status"]) if s == "stale"]
+    assert stale and all(trace.predicted[i] == -1 for i in stale)
+    held = [trace.command_force_n[i] == trace.command_force_n[i - 1] for i in stale if i > 14]
+    assert held and all(held)  # "sliding" every tick would raise the force on each: it did not
+    assert trace.command_force_n[-1] > trace.command_force_n[14]  # and it acted again afterwards
+    assert (tmp_path / "live.rrd").stat().st_size > 1000
+
+
+def test_rg2_busy_or_unreachable_at_start_fails_before_any_motion(twin):
+    twin.busy_override = True
+    with pytest.raises(RigError, match="still busy"):
+        Rig(rig_for(twin), 16).connect()
+    twin.busy_override = False
+    cfg = rig_for(twin)
+    from dataclasses import replace
+
+    from graspstate.rig.twin_servers import free_port
+
+    with pytest.raises(RigError, match="unreachable"):
+        Rig(replace(cfg, rg2=replace(cfg.rg2, port=free_port("127.0.0.1"), timeout_s=0.3)), 16).connect()
+    assert twin.counters["grips"] == 0 and twin.counters["lifts"] == 0
+
+
+def test_ctrl_c_stops_the_arm_keeps_the_grasp_and_closes_the_files(twin, tmp_path):
+    def interrupt(n):
+        if n == 20:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_live(rig_for(twin), constant_run(0), [OBJECT], ["sliding"], ["paper"], tmp_path, on_tick=interrupt)
+    time.sleep(0.15)
+    result = json.loads((tmp_path / "live.json").read_text())  # complete JSON: written and closed
+    assert result["interrupted"] and twin.counters["arm_stops"] == 1
+    (partial,) = result["traces"]
+    assert partial["loop"]["interrupted"] and len(partial["time_s"]) == 21
+    assert result["transports"]["gripper"]["grips"] == 1  # the grasp: closed once, never opened
+    assert not list(tmp_path.glob(".*.tmp"))
