@@ -18,7 +18,8 @@ FORBIDDEN = {
     "sim": {"models", "training", "control", "hardware", "app", "runs"},
     "training": {"sim", "control", "hardware", "app"},
     "control": {"training", "hardware", "app"},
-    "hardware": {"control", "training", "sim", "app", "models"},
+    "hardware": {"control", "training", "sim", "app", "models", "rig"},
+    "rig": {"training", "app"},  # the live rig: above hardware, control and sim
 }
 
 

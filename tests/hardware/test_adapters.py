@@ -133,20 +133,6 @@ def test_several_sensors_of_different_taxel_counts_and_uncalibrated_entries():
         parse_message(json.dumps({"message": 1, "1": {**message["1"], "calibrated": "none"}}))
 
 
-def test_hardware_imports_no_controller_code():
-    import ast
-    from pathlib import Path
-
-    import graspstate.hardware as hw
-
-    for path in Path(hw.__file__).parent.glob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
-            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
-                [node.module or ""] if isinstance(node, ast.ImportFrom) else []
-            assert not any(n.startswith(("graspstate.control", "graspstate.rig", "graspstate.training"))
-                           for n in names), f"{path.name} imports {names}"
-
-
 def test_feed_drives_a_real_assessor():
     from graspstate.control.assessor import GraspStateAssessor
     from graspstate.data.windows import WindowSpec
