@@ -39,3 +39,16 @@ def test_bad_rig_files_fail_naming_the_field(tmp_path, raw, match):
 def test_twin_config_rejects_unknown_keys():
     with pytest.raises(ValueError, match=r"unknown field\(s\) \['ports'\]"):
         TwinConfig.from_dict({"ports": 1})
+
+
+def test_the_documented_examples_load():
+    from pathlib import Path
+
+    from graspstate.rig.record import load_presets
+
+    examples = Path(__file__).resolve().parents[2] / "examples" / "rig"
+    assert RigConfig.from_yaml(examples / "rig.yaml").arm.kind == "ur"
+    assert RigConfig.from_yaml(examples / "twin.yaml").arm.kind == "twin"
+    assert load_twin_config(examples / "twin.yaml").trial == {"random_colours": 1.0, "size_jitter": 0.1}
+    presets, seed = load_presets(examples / "presets.yaml")
+    assert len(presets) == 5 and seed == 0 and presets[2].label is None

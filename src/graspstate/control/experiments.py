@@ -27,6 +27,7 @@ import contextlib
 import io
 import json
 import math
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -115,6 +116,7 @@ class TrialTrace:
     true_state: list[int] = field(default_factory=list)
     phase: list[int] = field(default_factory=list)
     latency_ms: list[float] = field(default_factory=list)
+    tick_ms: list[float] = field(default_factory=list)  # sensor data in -> command sent, per tick
     outcome: dict = field(default_factory=dict)
     lift_mm: float = 20.0
 
@@ -201,6 +203,7 @@ def run_closed_loop(spec, assessor: GraspStateAssessor, controller: Controller, 
             spec, command.width_mm, command.force_n, seed=config.seed, image_size=size, config=trial_config) as session:
         while not session.done:
             tick = session.step_camera_tick()
+            started = time.perf_counter()
             pixels = tactile_to_image(tick.tactile)
             for frame, t in zip(pixels, tick.tactile_times_ms):
                 assessor.push_tactile(jpeg_roundtrip(frame, config.jpeg_quality), t)
@@ -209,6 +212,7 @@ def run_closed_loop(spec, assessor: GraspStateAssessor, controller: Controller, 
             acting = config.adjust_before_lift or tick.state.phase in LIFT_PHASES
             command = controller.step(state if acting else None)
             session.command(command.width_mm, command.force_n)
+            trace.tick_ms.append((time.perf_counter() - started) * 1000.0)
             s = tick.state
             trace.time_s.append((tick.time_ms - session.config.time_base_ms) / 1000.0)
             trace.command_width_mm.append(command.width_mm)

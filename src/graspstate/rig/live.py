@@ -74,7 +74,8 @@ def run_trial(rig: Rig, assessor: GraspStateAssessor | None, controller: Control
               width_mm: float, force_n: float, seed: int = 0, view=None,
               on_tick: Callable[[int], None] | None = None, recorder=None) -> tuple[TrialTrace, dict]:
     """One grasp-and-lift trial with ``controller``; returns its trace and the loop's own record
-    (tick times sensor read -> command sent, stale ticks, events, fault).
+    (stale ticks, events, fault); ``trace.tick_ms`` times each tick from the frame's arrival
+    (sensor read) to the grip sent.
 
     ``assessor=None`` runs the protocol without assessing (``record``); ``recorder`` then gets
     every frame: ``recorder.tactile(pixels, stamp_s)`` and ``recorder.visual(frame, stamp_s)``."""
@@ -82,7 +83,7 @@ def run_trial(rig: Rig, assessor: GraspStateAssessor | None, controller: Control
     proto, safety = cfg.protocol, cfg.safety
     close_tick, lift_tick, end_tick = proto.tick(proto.close_at_s), proto.tick(proto.lift_at_s), proto.end_tick
     trace = TrialTrace(object_name, start, controller.name, lift_mm=proto.lift_mm)
-    extras: dict = {"tick_ms": [], "stale_ticks": 0, "sync_timeouts": 0, "deferred_busy": 0, "events": [], "fault": None,
+    extras: dict = {"stale_ticks": 0, "sync_timeouts": 0, "deferred_busy": 0, "events": [], "fault": None,
                     "interrupted": False, "ticks": [], "status": [], "capture_s": [], "stamp_s": []}
     command = controller.reset(width_mm, force_n)
     if assessor is not None:
@@ -142,7 +143,7 @@ def run_trial(rig: Rig, assessor: GraspStateAssessor | None, controller: Control
                     sent = command
                 else:
                     extras["deferred_busy"] += 1  # a busy RG2 ignores grips: send it next tick
-            extras["tick_ms"].append((time.perf_counter() - started) * 1000.0)
+            trace.tick_ms.append((time.perf_counter() - started) * 1000.0)
             if gripped and not lifted and n >= lift_tick - 1:
                 # the simulator's protocol lifts from lift_at_s, between two ticks; sent one tick
                 # ahead, the arm (the twin's: at its next physics step) starts half a tick early
@@ -250,7 +251,7 @@ def run_live(rig_config: RigConfig, loaded, objects: Sequence[str] | None = None
                             traces_all.append({**asdict(stop.trace), "loop": stop.extras})
                             raise
                         traces.append(trace)
-                        ticks += extras["tick_ms"]
+                        ticks += trace.tick_ms
                         scores = trace.scores() if trace.outcome else None
                         if scores is not None:
                             rows.append(scores)
