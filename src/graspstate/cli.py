@@ -239,6 +239,11 @@ def _add_sweep(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scale", default="full",
                    help="full | cpu | tiny, or epochs=N,fraction=F,image_cap=S (printed in every table)")
     p.add_argument("--cache-dir", help="packed uint8 frame cache")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="one column after another here, or every column as a task on a Ray cluster")
+    p.add_argument("--address", default=None, help="Ray cluster address (default: start a local one)")
+    p.add_argument("--task-cpus", type=float, default=1, help="CPUs each column's Ray task asks for")
+    p.add_argument("--task-gpus", type=float, default=0, help="GPUs each column's Ray task asks for (e.g. 1 or 0.5)")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -251,7 +256,8 @@ def _sweep(args) -> int:
 
     scale = SweepScale.parse(args.scale)
     base = resolve_config(args.config, args.out, False, data=args.data, model=args.model, cache_dir=args.cache_dir)
-    for path in sweep(base, args.table, args.out, scale, progress=not args.no_progress).values():
+    for path in sweep(base, args.table, args.out, scale, progress=not args.no_progress, executor=args.executor,
+                      address=args.address, task_cpus=args.task_cpus, task_gpus=args.task_gpus).values():
         print(path.read_text())
     return 0
 
@@ -263,7 +269,11 @@ def _add_simulate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--objects", nargs="+", default=None, help="catalogue object names (default: all 16)")
     p.add_argument("--trials-per-object", type=int, default=60)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=1, help="parallel worker processes")
+    p.add_argument("--workers", type=int, default=1,
+                   help="parallel worker processes (with --executor ray and no --address: the local cluster's CPUs)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="local processes, or the trials spread over a Ray cluster's workers (same bytes)")
+    p.add_argument("--address", default=None, help="Ray cluster address (ray start --head prints it; 'auto')")
     p.add_argument("--image-size", type=int, default=112, help="wrist-camera frame size in pixels (square)")
     p.add_argument("--held-out", nargs="*", default=None,
                    help="objects kept out of training (default: the catalogue's three)")
@@ -282,7 +292,7 @@ def _simulate(args) -> int:
     options = GenerateOptions(
         trials_per_object=args.trials_per_object, seed=args.seed, workers=args.workers,
         image_size=args.image_size, held_out=None if args.held_out is None else tuple(args.held_out),
-        progress=not args.no_progress,
+        progress=not args.no_progress, executor=args.executor, address=args.address,
     )
     config = TrialConfig.from_yaml(args.trial_config) if args.trial_config else TrialConfig()
     rows = simulate(args.out, args.objects, options, config, load_catalogue(args.catalogue))

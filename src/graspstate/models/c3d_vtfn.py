@@ -71,16 +71,20 @@ class C3DVTFNConfig(ModelConfig):
         check_probability(self, "dropout")
         if self.fusion_dropout is not None:
             check_probability(self, "fusion_dropout")
-        if not isinstance(self.tactile_fc, bool):
-            raise ValueError(f"{type(self).__name__}.tactile_fc: expected true or false, received {self.tactile_fc!r}")
-        if self.architecture not in ARCHITECTURES:
-            raise ValueError(
-                f"{type(self).__name__}.architecture: expected one of {list(ARCHITECTURES)}, received {self.architecture!r}"
-            )
+        check_branch_options(self)
 
     @property
     def fc3_dropout(self) -> float:
         return self.dropout if self.fusion_dropout is None else self.fusion_dropout
+
+
+def check_branch_options(cfg: ModelConfig) -> None:
+    """``tactile_fc`` and ``architecture`` of a config that builds C3D-VTFN's branches."""
+    if not isinstance(cfg.tactile_fc, bool):
+        raise ValueError(f"{type(cfg).__name__}.tactile_fc: expected true or false, received {cfg.tactile_fc!r}")
+    if cfg.architecture not in ARCHITECTURES:
+        raise ValueError(f"{type(cfg).__name__}.architecture: expected one of {list(ARCHITECTURES)}, "
+                         f"received {cfg.architecture!r}")
 
 
 def _visual_widths(block: int) -> list[int]:

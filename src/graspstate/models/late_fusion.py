@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from graspstate.models.c3d_vtfn import ARCHITECTURES, HIDDEN, VISUAL_FEATURES, TactileC3D, VisualC3D
+from graspstate.models.c3d_vtfn import HIDDEN, VISUAL_FEATURES, TactileC3D, VisualC3D, check_branch_options
 from graspstate.models.base import GraspStateModel, ModelConfig, check_probability
 from graspstate.models.blocks import mlp, xavier_init
 from graspstate.models.registry import register_model
@@ -32,12 +32,7 @@ class LateFusionConfig(ModelConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         check_probability(self, "dropout")
-        if not isinstance(self.tactile_fc, bool):
-            raise ValueError(f"{type(self).__name__}.tactile_fc: expected true or false, received {self.tactile_fc!r}")
-        if self.architecture not in ARCHITECTURES:
-            raise ValueError(
-                f"{type(self).__name__}.architecture: expected one of {list(ARCHITECTURES)}, received {self.architecture!r}"
-            )
+        check_branch_options(self)
 
 
 @register_model("late_fusion")

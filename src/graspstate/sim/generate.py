@@ -24,6 +24,7 @@ import io
 import json
 import multiprocessing as mp
 import os
+import shutil
 import tempfile
 import zlib
 from dataclasses import asdict, dataclass
@@ -210,8 +211,16 @@ class GenerateOptions:
     image_size: int = 112
     held_out: tuple[str, ...] | None = None  # None: the catalogue's default split
     progress: bool = True
+    executor: str = "local"  # "local": this machine's processes; "ray": a Ray cluster's workers
+    address: str | None = None  # the Ray cluster's address (None: a local one with ``workers`` CPUs)
 
     def __post_init__(self) -> None:
+        from graspstate.cluster import EXECUTORS
+
+        if self.executor not in EXECUTORS:
+            raise ValueError(f"executor must be one of {list(EXECUTORS)}, got {self.executor!r}")
+        if self.address is not None and self.executor != "ray":
+            raise ValueError(f"address {self.address!r} is only used with executor 'ray'")
         if self.trials_per_object < 1:
             raise ValueError(f"trials_per_object must be >= 1, got {self.trials_per_object}")
         if self.workers < 1:
@@ -229,6 +238,32 @@ def _trial_job(job: tuple[Path, ObjectSpec, PlannedTrial, int, TrialConfig]) -> 
     return _row(plan, o.as_dict(), str(CaseName(plan.width_mm, plan.force_n, o.label)))
 
 
+def _trial_job_packed(job: tuple[Path, ObjectSpec, PlannedTrial, int, TrialConfig]) -> tuple[dict, dict[str, bytes]]:
+    """``_trial_job`` on a cluster worker: the case is written to a scratch folder and sent back as
+    bytes, so the driver's ``--out`` need not be visible to the workers."""
+    _root, spec, plan, image_size, config = job
+    with tempfile.TemporaryDirectory(prefix="graspstate-trial-") as scratch:
+        row = _trial_job((Path(scratch), spec, plan, image_size, config))
+        folder = Path(scratch) / spec.name / row["case"]
+        files = {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+    return row, files
+
+
+def _place_case(root: Path, object_name: str, case: str, files: dict[str, bytes]) -> None:
+    """Write a case received from a worker like ``write_case`` does: a hidden folder, then a rename."""
+    obj_dir = root / object_name
+    obj_dir.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{case}-", dir=obj_dir))
+    try:
+        for name, data in files.items():
+            (tmp / name).parent.mkdir(parents=True, exist_ok=True)
+            (tmp / name).write_bytes(data)
+        os.replace(tmp, obj_dir / case)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
 def _row(plan: PlannedTrial, outcome: dict, case: str) -> dict:
     row = {"object": plan.object, "trial": plan.index, "case": case, "seed": plan.seed,
            "width_mm": plan.width_mm, "force_n": plan.force_n, "target_label": plan.target_label,
@@ -244,10 +279,18 @@ def _row_from_disk(plan: PlannedTrial, folder: Path) -> dict:
     return _row(plan, outcome, folder.name)
 
 
-def _pool_map(fn, jobs: list, workers: int, desc: str, progress: bool):
-    """Yield fn(job) results as they finish: in-process for one worker, else spawned processes."""
+def _pool_map(fn, jobs: list, workers: int, desc: str, progress: bool, opts: GenerateOptions | None = None):
+    """Yield fn(job) results as they finish: in-process for one worker, else spawned processes, or
+    the Ray cluster's workers when ``opts.executor`` is "ray"."""
     bar = tqdm(total=len(jobs), desc=desc, disable=not progress, unit="trial")
     try:
+        if opts is not None and opts.executor == "ray":
+            from graspstate.cluster import ray_map
+
+            for result in ray_map(fn, jobs, address=opts.address, local_cpus=workers):
+                yield result
+                bar.update()
+            return
         if workers == 1 or len(jobs) <= 1:
             for job in jobs:
                 yield fn(job)
@@ -280,7 +323,8 @@ def calibrate_objects(root: Path, specs: list[ObjectSpec], opts: GenerateOptions
         else:
             todo.append(spec)
     jobs = [(s, f, trial_seed(opts.seed, s.name, 1_000_000 + j), config) for s in todo for j, f in enumerate(CALIBRATION_FORCES)]
-    outcomes = list(_pool_map(_calibration_job_indexed, list(enumerate(jobs)), opts.workers, "calibrate", opts.progress))
+    outcomes = list(_pool_map(_calibration_job_indexed, list(enumerate(jobs)), opts.workers, "calibrate", opts.progress,
+                              opts))
     outcomes.sort(key=lambda t: t[0])
     n = len(CALIBRATION_FORCES)
     for i, spec in enumerate(todo):
@@ -358,7 +402,12 @@ def simulate(out: os.PathLike | str, objects: list[str] | None = None, options: 
         else:
             todo.append((root, by_name[p.object], p, options.image_size, config))
     write_manifest(root, rows, split, cals, settings)
-    for i, row in enumerate(_pool_map(_trial_job, todo, options.workers, "simulate", options.progress)):
+    on_ray = options.executor == "ray"
+    job = _trial_job_packed if on_ray else _trial_job
+    for i, row in enumerate(_pool_map(job, todo, options.workers, "simulate", options.progress, options)):
+        if on_ray:
+            row, files = row
+            _place_case(root, row["object"], row["case"], files)
         rows.append(row)
         if i % 10 == 9 or i == len(todo) - 1:
             write_manifest(root, rows, split, cals, settings)

@@ -174,29 +174,51 @@ def run_setting(config: TrainConfig, run_dir: Path, train_fn: Callable[..., Any]
     return json.loads(result_path.read_text())
 
 
+def _run_setting_job(job: tuple[TrainConfig, Path, Callable[..., Any]]) -> tuple[Path, dict[str, Any]]:
+    """One column as a cluster task (no progress bars: many run at once)."""
+    config, run_dir, train_fn = job
+    return run_dir, run_setting(config, run_dir, train_fn, progress=False)
+
+
 def sweep(base: TrainConfig, tables: list[str], out: Path | str, scale: SweepScale = SCALES["full"],
-          progress: bool = True, train_fn: Callable[..., Any] | None = None) -> dict[str, Path]:
-    """Run the named tables (or ``all``); returns the markdown path per table."""
+          progress: bool = True, train_fn: Callable[..., Any] | None = None, executor: str = "local",
+          address: str | None = None, task_cpus: float = 1, task_gpus: float = 0) -> dict[str, Path]:
+    """Run the named tables (or ``all``); returns the markdown path per table.
+
+    ``executor="ray"`` trains every column as one Ray task asking for ``task_cpus`` CPUs and
+    ``task_gpus`` GPUs (on the cluster at ``address``, or a local one), all submitted at once; the
+    run folders are written by the workers, so ``out`` must be a path every worker sees (one
+    machine, or shared storage). The tables are collected here when all columns are done.
+    """
+    from graspstate.cluster import EXECUTORS, ray_map
     from graspstate.models.profile import count_parameters_of
     from graspstate.training.data_setup import model_options
     from graspstate.training.metrics import plot_confusion
 
     if train_fn is None:
         from graspstate.training.api import train as train_fn
+    if executor not in EXECUTORS:
+        raise ConfigError(f"--executor: expected one of {', '.join(EXECUTORS)}, got {executor!r}")
     names = list(TABLES) if tables == ["all"] or "all" in tables else tables
     unknown = [t for t in names if t not in TABLES]
     if unknown:
         raise ConfigError(f"--table: unknown table {unknown[0]!r}; expected one of {', '.join(TABLES)}, all")
     out = Path(out)
+    columns_of = {name: [(index, setting, setting_config(base, TABLES[name], setting, scale))
+                         for index, setting in enumerate(TABLES[name].settings)] for name in names}
+    results: dict[Path, dict[str, Any]] = {}
+    jobs = [(config, (out / name / str(setting)).resolve(), train_fn)
+            for name in names for _, setting, config in columns_of[name]]
+    if executor == "ray":  # every column at once; the cluster runs as many as its resources allow
+        results = dict(ray_map(_run_setting_job, jobs, num_cpus=task_cpus, num_gpus=task_gpus, address=address))
     written: dict[str, Path] = {}
     summary_md = [f"# Ablation sweep ({scale.describe()})", ""]
     for name in names:
         table = TABLES[name]
         columns = []
-        for index, setting in enumerate(table.settings):
-            config = setting_config(base, table, setting, scale)
+        for index, setting, config in columns_of[name]:
             run_dir = out / name / str(setting)
-            result = run_setting(config, run_dir, train_fn, progress)
+            result = results.get(run_dir.resolve()) or run_setting(config, run_dir, train_fn, progress)
             test = result["test"]
             size = count_parameters_of(config.model, **model_options(config)) / 1e6
             plot_confusion(np.array(test["confusion"]), out / name / f"confusion_{setting}.png",
