@@ -8,6 +8,7 @@ library function.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from typing import Callable
 
@@ -336,25 +337,17 @@ def _control_run(args, config) -> int:
         if args.controller and len(args.controller) > 1:
             print("one --controller with --object (its run is drawn against the one without adjustment)", file=sys.stderr)
             return 2
-        view = _open_view(args.view)
-        try:
+        with _view(args.view) as view:
             result = run_control(args.run, args.object, args.start, (args.controller or ["adaptive"])[0], args.out,
                                  config, view=view)
-        finally:
-            if view is not None:
-                view.close()
         for row in result["scores"]:
             print(row)
         print(f"plot: {result['png']}\ntraces: {result['json']}")
         return 0
     starts = [args.start] if args.start else list(STARTS)
-    view = _open_view(args.view)
-    try:
+    with _view(args.view) as view:
         result = run_batch(args.run, None, starts, args.controller or list(DEFAULT_CONTROLLERS), args.out, config,
                            view=view)
-    finally:
-        if view is not None:
-            view.close()
     print(summary_markdown(result["summary"]))
     print(f"plots: {', '.join(result['pngs'])}")
     return 0
@@ -398,12 +391,16 @@ def _rig_errors(name: str, fn: Handler) -> Handler:
     return wrapped
 
 
-def _open_view(target: str | None):
+@contextlib.contextmanager
+def _view(target: str | None):
+    """The Rerun live view of ``--view`` (None without it), closed whatever happens."""
     if not target:
-        return None
+        yield None
+        return
     from graspstate.rig.view import LiveView
 
-    return LiveView(target)
+    with LiveView(target) as view:
+        yield view
 
 
 def _add_live(p: argparse.ArgumentParser) -> None:
@@ -434,14 +431,10 @@ def _live_run(args) -> int:
 
     rig = RigConfig.from_yaml(args.rig)
     loaded = load_run(args.run)
-    view = _open_view(args.view)
-    try:
+    with _view(args.view) as view:
         result = run_live(rig, loaded, args.object, [args.start] if args.start else list(STARTS),
                           args.controller or list(DEFAULT_CONTROLLERS), Path(args.out) if args.out else loaded.path / "live",
                           ExperimentConfig(force_quantum_n=rig.rg2.force_quantum_n, seed=args.seed), view=view)
-    finally:
-        if view is not None:
-            view.close()
     if result["summary"]:
         print(summary_markdown(result["summary"]))
     tick = result["loop_tick"]
@@ -492,12 +485,8 @@ def _twin_run(args) -> int:
     from graspstate.rig.twin import TwinConfig, load_twin_config, serve_twin
 
     config = load_twin_config(args.config) if args.config else TwinConfig()
-    view = _open_view(args.view)
-    try:
+    with _view(args.view) as view:
         stats = serve_twin(config, args.ports_file, args.duration, view=view)
-    finally:
-        if view is not None:
-            view.close()
     print("twin stopped: " + ", ".join(f"{k} {v}" for k, v in stats.items()))
     return 0
 

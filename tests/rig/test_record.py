@@ -86,3 +86,16 @@ def test_a_killed_record_leaves_no_half_written_case(twin, tmp_path):
     visible = [p for p in obj.iterdir() if not p.name.startswith(".")] if obj.is_dir() else []
     assert len(visible) == len(list_cases(out))
     print("killed during write" if killed_during_write else "killed between cases")
+
+
+def test_record_cli_with_an_unreachable_gripper_is_one_clear_line(tmp_path, capsys):
+    from graspstate.cli import main
+    from graspstate.rig.twin_servers import free_port
+
+    rig_yaml = tmp_path / "rig.yaml"
+    rig_yaml.write_text(json.dumps({"rg2": {"host": "127.0.0.1", "port": free_port("127.0.0.1"), "timeout_s": 0.3}}))
+    presets = _presets(tmp_path, [{"width_mm": 59.0, "force_n": 5.0, "label": "sliding"}])
+    assert main(["record", "--rig", str(rig_yaml), "--presets", str(presets), "--out", str(tmp_path / "d")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("graspstate record: RG2 at 127.0.0.1:") and "unreachable" in err[0]
+    assert not (tmp_path / "d").exists()

@@ -24,3 +24,18 @@ def test_control_streams_to_an_rrd(tmp_path):
                         "sliding", ExperimentConfig(), TrialConfig(**SHORT), view=view)
         assert view.ticks == 35
     assert path.stat().st_size > 2000
+
+
+def test_the_twin_streams_its_ticks_to_an_rrd(tmp_path):
+    import time
+
+    from graspstate.rig.twin import Twin
+    from graspstate.rig.view import LiveView
+    from tests.rig.conftest import twin_config
+
+    path = tmp_path / "twin.rrd"
+    with LiveView(path) as view:
+        with Twin(twin_config(), view=view):
+            time.sleep(0.4)
+        assert view.ticks >= 5  # about 12 camera ticks at 30 Hz, each with frame, taxels and true state
+    assert path.stat().st_size > 2000

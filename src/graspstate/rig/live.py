@@ -38,6 +38,7 @@ from graspstate.control.experiments import (
 )
 from graspstate.control.policies import Controller, create_controller
 from graspstate.domain import GripperLimits
+from graspstate.hardware.transport import RigError
 from graspstate.rig.config import RigConfig
 from graspstate.rig.devices import Rig
 
@@ -136,7 +137,7 @@ def run_trial(rig: Rig, assessor: GraspStateAssessor | None, controller: Control
             command = controller.step(state if acting else None)
             if not gripped and n >= close_tick:
                 if not rig.gripper.grip(command, wait_s=cfg.rg2.busy_timeout_s):
-                    raise RuntimeError(f"{rig.gripper.address}: busy for {cfg.rg2.busy_timeout_s} s, the grip was not accepted")
+                    raise RigError(f"{rig.gripper.address}: busy for {cfg.rg2.busy_timeout_s} s, the grip was not accepted")
                 gripped, sent = True, command
             elif gripped and command != sent:
                 if rig.gripper.grip(command):
