@@ -140,6 +140,9 @@ def test_ur_arm_lifts_asynchronously_20mm_at_10mm_s_and_stops():
     assert asynchronous is True and arm.moving() and receive.calls[0] == ("reconnect",)
     arm.stop()
     assert control.calls[-1][0] == "stopL"
+    arm.lift(at=time.time() + 0.05)  # scheduled: returns at once, moves on time
+    assert sum(c[0] == "moveL" for c in control.calls) == 1
+    assert _until(lambda: sum(c[0] == "moveL" for c in control.calls) == 2, timeout=2.0)
     with pytest.raises(ValueError, match="expected 0-200 mm"):
         arm.lift(500.0)
     arm.close()

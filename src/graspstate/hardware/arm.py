@@ -20,13 +20,14 @@ from __future__ import annotations
 import json
 import socket
 import threading
+import time
 from typing import Any, Callable, Protocol
 
 from graspstate.hardware.transport import Backoff, RigError, Staleness
 
 
 class Arm(Protocol):
-    def lift(self, dz_mm: float = 20.0, speed_mm_s: float = 10.0) -> None: ...
+    def lift(self, dz_mm: float = 20.0, speed_mm_s: float = 10.0, at: float | None = None) -> None: ...
     def stop(self) -> None: ...
     def pose(self) -> list[float]: ...
     def close(self) -> None: ...
@@ -55,6 +56,7 @@ class URArm:
         self.host, self.control, self.receive = host, control, receive
         self.acceleration = acceleration_m_s2
         self.counters = dict.fromkeys(("lifts", "stops", "reconnects"), 0)
+        self.last_error: str | None = None
 
     def _ensure(self) -> None:
         for iface in (self.control, self.receive):
@@ -67,13 +69,24 @@ class URArm:
         self._ensure()
         return [float(v) for v in self.receive.getActualTCPPose()]
 
-    def lift(self, dz_mm: float = 20.0, speed_mm_s: float = 10.0) -> None:
-        """Start a straight lift of ``dz_mm`` at ``speed_mm_s``; returns while the arm moves."""
+    def lift(self, dz_mm: float = 20.0, speed_mm_s: float = 10.0, at: float | None = None) -> None:
+        """Start a straight lift of ``dz_mm`` at ``speed_mm_s`` (at epoch time ``at``, or now);
+        returns while the arm moves."""
         _check_lift(dz_mm, speed_mm_s)
         target = self.pose()
         target[2] += dz_mm / 1000.0
+        delay = 0.0 if at is None else at - time.time()
+        if delay > 0:  # the loop sends the lift up to a camera tick ahead: start it on time, off the loop
+            timer = threading.Timer(delay, self._move, args=(target, speed_mm_s))
+            timer.daemon = True
+            timer.start()
+        else:
+            self._move(target, speed_mm_s)
+
+    def _move(self, target: list[float], speed_mm_s: float) -> None:
         if not self.control.moveL(target, speed_mm_s / 1000.0, self.acceleration, True):
-            raise RigError(f"UR arm at {self.host}: moveL to {target} refused")
+            self.last_error = f"UR arm at {self.host}: moveL to {target} refused"
+            raise RigError(self.last_error)
         self.counters["lifts"] += 1
 
     def moving(self) -> bool:
@@ -141,9 +154,10 @@ class TwinArmClient:
             raise RigError(f"twin arm at {self.host}:{self.port}: {op} refused: {reply.get('error', reply)}")
         return reply
 
-    def lift(self, dz_mm: float = 20.0, speed_mm_s: float = 10.0) -> None:
+    def lift(self, dz_mm: float = 20.0, speed_mm_s: float = 10.0, at: float | None = None) -> None:
+        """The twin starts the lift at epoch time ``at`` on its trial clock (or at its next step)."""
         _check_lift(dz_mm, speed_mm_s)
-        self.request("lift", dz_mm=dz_mm, speed_mm_s=speed_mm_s)
+        self.request("lift", dz_mm=dz_mm, speed_mm_s=speed_mm_s, at=at)
         self.counters["lifts"] += 1
 
     def stop(self) -> None:

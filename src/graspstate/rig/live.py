@@ -146,9 +146,9 @@ def run_trial(rig: Rig, assessor: GraspStateAssessor | None, controller: Control
                     extras["deferred_busy"] += 1  # a busy RG2 ignores grips: send it next tick
             trace.tick_ms.append((time.perf_counter() - started) * 1000.0)
             if gripped and not lifted and n >= lift_tick - 1:
-                # the simulator's protocol lifts from lift_at_s, between two ticks; sent one tick
-                # ahead, the arm (the twin's: at its next physics step) starts half a tick early
-                rig.arm.lift(proto.lift_mm, proto.lift_speed_mm_s)
+                # lift_at_s falls between two ticks: sent one tick ahead with its start time on the
+                # trial clock, the lift starts when the protocol says (the simulator's lift_start_s)
+                rig.arm.lift(proto.lift_mm, proto.lift_speed_mm_s, at=first_stamp + proto.lift_at_s)
                 lifted = True
                 extras["events"].append(f"lift sent at tick {n}")
             gap = rig.gripper.state().gap_mm

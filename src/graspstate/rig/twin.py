@@ -177,8 +177,10 @@ class Twin:
     def _on_arm(self, request: dict) -> dict:
         op = request.get("op")
         if op == "lift":
+            at = request.get("at")
             with self._lock:
-                self._pending.append(("lift", float(request.get("dz_mm", 20.0)), float(request.get("speed_mm_s", 10.0))))
+                self._pending.append(("lift", float(request.get("dz_mm", 20.0)), float(request.get("speed_mm_s", 10.0)),
+                                      None if at is None else float(at) - self._t0))
             return {}
         if op == "stop":
             with self._lock:
@@ -214,6 +216,7 @@ class Twin:
     # ------------------------------------------------------------------ physics thread
     _stage_mm = 0.0
     _lifting_now = False
+    _t0 = 0.0  # the current trial clock's start (epoch s): session time = wall time - _t0
 
     def _new_session(self, object: str, seed: int):  # noqa: A002 - the reset request's field name
         from graspstate.sim.scene import MIN_FORCE_N
@@ -234,7 +237,7 @@ class Twin:
             self.error = exc
             ready.set()
             return
-        t0 = time.time() + 0.05
+        t0 = self._t0 = time.time() + 0.05
         ready.set()
         try:
             while not self._stop.is_set():
@@ -249,6 +252,7 @@ class Twin:
                         self._truth = []
                     self.counters["resets"] += 1
                     t0 = time.time() + 0.05
+                    self._t0 = t0
                     reply.update({"t0": t0, "object": current["object"], "seed": current["seed"],
                                   "start_gap_mm": session.start_gap_mm})
                     if done is not None:
@@ -333,7 +337,7 @@ class Twin:
                                 session.command_force_n)
                 self.counters["stops"] += 1
             elif kind == "lift":
-                session.start_lift(item[1], item[2])
+                session.start_lift(item[1], item[2], at_s=item[3])
                 self.counters["lifts"] += 1
             elif kind == "arm_stop":
                 session.stop_lift()

@@ -276,13 +276,16 @@ class GraspSession:
         self._last_state: GraspState | None = None
 
     # ------------------------------------------------------------------ commands
-    def start_lift(self, dz_mm: float | None = None, speed_mm_s: float | None = None) -> None:
-        """Begin lifting now (external lifts): ``dz_mm`` at ``speed_mm_s`` (default: the config's)."""
+    def start_lift(self, dz_mm: float | None = None, speed_mm_s: float | None = None,
+                   at_s: float | None = None) -> None:
+        """Lift (external lifts) ``dz_mm`` at ``speed_mm_s`` (default: the config's), from session
+        time ``at_s`` (default: now; a time already past also means now)."""
         if self._lift_t0 is not None and self._lift_frozen_mm is None:
             return  # already lifting
         self._lift_mm = self.config.lift_mm if dz_mm is None else float(dz_mm)
         self._lift_speed = self.config.lift_speed_mm_s if speed_mm_s is None else float(speed_mm_s)
-        self._lift_t0, self._lift_frozen_mm = self.time_s, None
+        self._lift_t0 = self.time_s if at_s is None else max(float(at_s), self.time_s)
+        self._lift_frozen_mm = None
 
     def stop_lift(self) -> None:
         """Freeze the stage at its current set-point (an arm stop)."""
