@@ -35,13 +35,13 @@ def test_view_shift_scores_every_view_on_the_same_trials(view_shift):
     table = (out / "view_shift.md").read_text()
     assert "| randomised view | visual |" in table and "pitch +8 deg" in table
     # the shifted test set holds the same trials as the nominal one: same cases, other camera poses
-    roots = sorted(p for p in (out / "data").iterdir() if p.is_dir() and not p.name.endswith("-cache"))
+    nominal = 68.0
     sets = {}
-    for root in roots:
+    for root in (p for p in (out / "data").iterdir() if (p / "tofu_box").is_dir()):
         cases = sorted(p.name for p in (root / "tofu_box").iterdir() if not p.name.startswith("."))
-        if len(list(root.iterdir())) and not (root / "foam_cube").exists():
-            pose = np.load(root / "tofu_box" / cases[0] / "camera_pose.npy")
-            sets[float(pose[3])] = cases
+        pitch = float(np.load(root / "tofu_box" / cases[0] / "camera_pose.npy")[3])
+        if pitch in (nominal, nominal + 8.0):
+            sets[pitch] = cases
     assert len(sets) == 2 and len({tuple(c) for c in sets.values()}) == 1
     pitches = sorted(sets)
     assert pitches[1] - pitches[0] == pytest.approx(8.0)

@@ -36,7 +36,12 @@ REGIMES = {"fixed view": 0.0, "randomised view": 1.0}
 def _regime_config(base: DemoConfig, out: Path, name: str, jitter: float, modalities: Sequence[str]) -> DemoConfig:
     slug = name.replace(" ", "_")
     trial = {**base.trial, "view_jitter": jitter}
-    return replace(base, out=str(out / slug), data_cache=str(out / "data"), trial=trial, modalities=tuple(modalities))
+    return replace(base, out=str(out / slug), data_cache=_data_cache(base, out), trial=trial, modalities=tuple(modalities))
+
+
+def _data_cache(base: DemoConfig, out: Path) -> str:
+    """Datasets live in ``base.data_cache`` when set (so a demo's dataset and runs are reused), else ``out/data``."""
+    return base.data_cache or str(out / "data")
 
 
 def run_view_shift(base: DemoConfig, out: Path | str, modalities: Sequence[str] = ("visual", "fusion"),
@@ -53,8 +58,9 @@ def run_view_shift(base: DemoConfig, out: Path | str, modalities: Sequence[str] 
         print(f"      trained {name}: {', '.join(modalities)}", flush=True)
     scores: dict[str, dict[str, dict[str, float]]] = {r: {m: {} for m in modalities} for r in regimes}
     for view, shift in views.items():
-        vcfg = replace(base, data_cache=str(out / "data"), trial={**base.trial, "view_jitter": 0.0, **shift})
-        data, _ = simulate_cached(vcfg, list(held), held)
+        vcfg = replace(base, data_cache=_data_cache(base, out), trial={**base.trial, "view_jitter": 0.0, **shift})
+        # the nominal view is the fixed regime's own dataset; a shifted view needs the held-out objects only
+        data, _ = simulate_cached(vcfg, objects if not shift else list(held), held)
         for regime in regimes:
             for m in modalities:
                 scores[regime][m][view] = score_run_on(runs[regime][m], data, held).f1
