@@ -11,11 +11,11 @@ import torch
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from graspstate.control.demo import DemoConfig  # noqa: E402
-from graspstate.studies.ablation import format_ablation, run_ablation, summarise  # noqa: E402
-from graspstate.studies.occlusion import occlusion_maps, run_occlusion  # noqa: E402
-from graspstate.studies.view_shift import format_view_shift, run_view_shift  # noqa: E402
-from tests.control.test_demo import TINY  # noqa: E402
+from graspstate.app.demo import DemoConfig  # noqa: E402
+from graspstate.app.ablation import format_ablation, run_ablation, summarise  # noqa: E402
+from graspstate.app.occlusion import occlusion_maps, run_occlusion  # noqa: E402
+from graspstate.app.view_shift import format_view_shift, run_view_shift  # noqa: E402
+from tests.app.test_demo import TINY  # noqa: E402
 
 VIEWS = {"nominal": {}, "pitch +8 deg": {"camera_pitch_deg": 8.0}}
 
@@ -24,16 +24,16 @@ VIEWS = {"nominal": {}, "pitch +8 deg": {"camera_pitch_deg": 8.0}}
 def view_shift(tmp_path_factory):
     out = tmp_path_factory.mktemp("view")
     base = DemoConfig(out=str(out), **{**TINY, "trial": {**TINY["trial"], "photo_textures": 1.0}})
-    return out, run_view_shift(base, out, modalities=("visual",), views=VIEWS, regimes={"randomised view": 1.0})
+    return out, run_view_shift(base, out, modalities=("visual",), views=VIEWS, regimes={"fixed view": 0.0})
 
 
 def test_view_shift_scores_every_view_on_the_same_trials(view_shift):
     out, result = view_shift
-    f1 = result["f1"]["randomised view"]["visual"]
+    f1 = result["f1"]["fixed view"]["visual"]
     assert set(f1) == set(VIEWS) and all(0.0 <= v <= 1.0 for v in f1.values())
     assert json.loads((out / "view_shift.json").read_text())["f1"] == result["f1"]
     table = (out / "view_shift.md").read_text()
-    assert "| randomised view | visual |" in table and "pitch +8 deg" in table
+    assert "| fixed view | visual |" in table and "pitch +8 deg" in table
     # the shifted test set holds the same trials as the nominal one: same cases, other camera poses
     nominal = 68.0
     sets = {}
@@ -67,7 +67,7 @@ def test_occlusion_map_finds_the_pixels_the_model_reads():
 
 def test_occlusion_png_of_a_trained_visual_run(view_shift, tmp_path):
     out, result = view_shift
-    run = result["runs"]["randomised view"]["visual"]
+    run = result["runs"]["fixed view"]["visual"]
     data = next(p for p in (out / "data").iterdir() if p.is_dir() and (p / "foam_cube").exists())
     summary = run_occlusion(run, data, tmp_path / "occ.png", per_class=2)
     assert (tmp_path / "occ.png").stat().st_size > 1000 and summary["classes"]
@@ -85,8 +85,8 @@ def test_ablation_summary_and_table():
 
 
 def test_ablation_runs_each_modality_per_seed(view_shift, tmp_path):
-    out, _ = view_shift  # the randomised regime's dataset is reused: only the three models are trained
-    trial = {**TINY["trial"], "photo_textures": 1.0, "view_jitter": 1.0}
+    out, _ = view_shift  # the fixed regime's dataset is reused: only the three models are trained
+    trial = {**TINY["trial"], "photo_textures": 1.0, "view_jitter": 0.0}
     base = DemoConfig(out=str(tmp_path), **{**TINY, "trial": trial}, data_cache=str(out / "data"))
     datasets = sorted((out / "data").iterdir())
     result = run_ablation(base, [0], tmp_path)

@@ -2,7 +2,7 @@
 each seed with its own simulated dataset, split and initialisation; mean, spread and the margin of
 fusion over the best single modality on every seed.
 
-``python -m graspstate.studies.ablation [--config demo.yaml] [--seeds 0 1 2 3 4] [--out DIR]`` writes
+``python -m graspstate.app.ablation [--config demo.yaml] [--seeds 0 1 2 3 4] [--out DIR]`` writes
 ``DIR/ablation.json`` and ``DIR/ablation.md`` (the demo's settings, without its closed loop).
 """
 
@@ -16,7 +16,8 @@ from typing import Sequence
 
 import numpy as np
 
-from graspstate.control.demo import MODALITIES, DemoConfig, choose_objects, simulate_cached, train_variant
+from graspstate.app.demo import DemoConfig, choose_objects, simulate_cached, train_variant
+from graspstate.domain import MODALITIES
 from graspstate.training.checkpoints import atomic_write_text
 
 
@@ -63,7 +64,7 @@ def format_ablation(result: dict) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m graspstate.studies.ablation", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m graspstate.app.ablation", description=__doc__.split("\n")[0])
     parser.add_argument("--config", help="a demo config YAML (DemoConfig keys)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--out", default="runs/ablation")

@@ -6,7 +6,7 @@ held-out windows per class and drawn over an example frame of that class, so a r
 whether the model reads the object between the fingers (its shape, its motion against the pads) or
 something else (the table, clutter, a texture).
 
-``python -m graspstate.studies.occlusion --run RUN --data ROOT [--out map.png]``
+``python -m graspstate.app.occlusion --run RUN --data ROOT [--out map.png]``
 """
 
 from __future__ import annotations
@@ -19,9 +19,10 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from graspstate.data.layout import LABELS
-from graspstate.studies.scoring import window_dataset
-from graspstate.training.evaluate import load_best_model, load_run_config
+from graspstate.app.report import _pyplot, _save
+from graspstate.app.scoring import window_dataset
+from graspstate.domain import LABELS
+from graspstate.runs import load_run, read_run_config
 
 
 def occlusion_maps(model: torch.nn.Module, visual: torch.Tensor, tactile: torch.Tensor, labels: torch.Tensor,
@@ -62,15 +63,12 @@ def _upsample(grid: np.ndarray, h: int, w: int, patch: int, stride: int) -> np.n
 def run_occlusion(run: Path | str, data: Path | str, out: Path | str, per_class: int = 12,
                   patch_share: float = 1 / 6, seed: int = 0) -> dict:
     """Write the map PNG (+ a JSON of its numbers) for ``per_class`` held-out windows of each class."""
-    from graspstate.control.report import _pyplot, _save
-
     run, out = Path(run), Path(out)
-    config = load_run_config(run)
-    if config.model_config.get("modality") == "tactile":
+    if (read_run_config(run).get("model_config") or {}).get("modality") == "tactile":
         raise ValueError(f"{run}: a tactile-only model has no visual branch to map")
-    model = load_best_model(run, config)
-    held = list(config.test_objects)
-    ds = window_dataset(run, data, held)
+    loaded = load_run(run)
+    model, held = loaded.model, list(loaded.test_objects)
+    ds = window_dataset(loaded, data, held)
     rng = np.random.default_rng(seed)
     picks = []
     for c in range(len(LABELS)):
@@ -121,7 +119,7 @@ def run_occlusion(run: Path | str, data: Path | str, out: Path | str, per_class:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m graspstate.studies.occlusion", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m graspstate.app.occlusion", description=__doc__.split("\n")[0])
     parser.add_argument("--run", required=True, help="a training run folder (visual-only or fusion)")
     parser.add_argument("--data", required=True, help="the dataset root holding the run's held-out objects")
     parser.add_argument("--out", default="occlusion.png")

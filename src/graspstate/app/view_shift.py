@@ -5,7 +5,7 @@ camera pose jittered per trial (``TrialConfig.view_jitter``, ranges in ``sim/cam
 scored on the held-out objects simulated again with the camera moved by fixed shifts (the same
 trials, presets and physics: only the camera differs, since the look has its own random stream).
 
-``python -m graspstate.studies.view_shift [--config demo.yaml] [--out DIR] [--modalities visual fusion]``
+``python -m graspstate.app.view_shift [--config demo.yaml] [--out DIR] [--modalities visual fusion]``
 writes ``DIR/view_shift.json`` and ``DIR/view_shift.md``.
 """
 
@@ -17,8 +17,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Sequence
 
-from graspstate.control.demo import DemoConfig, choose_objects, simulate_cached, train_variant
-from graspstate.studies.scoring import score_run_on
+from graspstate.app.demo import DemoConfig, choose_objects, simulate_cached, train_variant
+from graspstate.app.scoring import score_run_on
 from graspstate.training.checkpoints import atomic_write_text
 
 # The shifted test views (TrialConfig camera_* fields): each at the edge of camera.yaml's jitter
@@ -89,7 +89,7 @@ def format_view_shift(result: dict) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m graspstate.studies.view_shift", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m graspstate.app.view_shift", description=__doc__.split("\n")[0])
     parser.add_argument("--config", help="a demo config YAML (DemoConfig keys) for the dataset and training settings")
     parser.add_argument("--out", default="runs/view-shift")
     parser.add_argument("--seed", type=int)
