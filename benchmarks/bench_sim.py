@@ -3,7 +3,8 @@
 1. Whole trial (physics + 30 Hz rendering + 60 Hz taxels + writing the GSA case files) on one core,
    one trial per label region of a box, a cylinder and an ellipsoid. Target >= 3.0. The baseline,
    measured in the same run, is the same trial with the reference settings of DESIGN.md §5's probes
-   (1 ms step instead of 1/360 s, default visual quality: shadows and multisampling on).
+   (1 ms step instead of 1/360 s, default visual quality: shadows and multisampling on). The same
+   trials are timed again with the camera's full visual randomisation on (RANDOM_LOOK).
 2. Generator scaling: ``simulate`` with 2 workers against 1 worker on the same planned trials
    (calibration precomputed and shared, so only the trials are timed), next to the 2-vs-1 scaling
    of a pure CPU loop measured in the same run (on a shared machine the cores may not both be free).
@@ -33,7 +34,11 @@ from graspstate.sim.trial import TrialConfig, run_trial  # noqa: E402
 CASES = (("foam_cube", 4.0), ("soda_can", 14.0), ("stress_ball", 30.0))
 
 
-def whole_trial_rate(image_size: int, out: Path) -> tuple[float, float]:
+# the camera's full visual randomisation (procedural textures, lighting/exposure/clutter, pose jitter)
+RANDOM_LOOK = TrialConfig(photo_textures=1.0, scene_randomisation=1.0, view_jitter=1.0)
+
+
+def whole_trial_rate(image_size: int, out: Path, config: TrialConfig = TrialConfig()) -> tuple[float, float]:
     """Simulated seconds per wall second and per CPU second over CASES, files written included.
 
     The CPU-time figure is what the wall figure would be on an idle core; on a shared machine the
@@ -43,11 +48,11 @@ def whole_trial_rate(image_size: int, out: Path) -> tuple[float, float]:
     sim_s, wall, cpu = 0.0, 0.0, 0.0
     for i, (name, force) in enumerate(CASES):
         t0, c0 = time.perf_counter(), time.process_time()
-        result = run_trial(cat.get(name), 0.0, force, seed=i, image_size=image_size)
+        result = run_trial(cat.get(name), 0.0, force, seed=i, image_size=image_size, config=config)
         write_case(out, name, result.case_name, result.recording, overwrite=True)
         wall += time.perf_counter() - t0
         cpu += time.process_time() - c0
-        sim_s += TrialConfig().duration_s
+        sim_s += config.duration_s
     return sim_s / wall, sim_s / cpu
 
 
@@ -127,11 +132,14 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         rate, rate_cpu = whole_trial_rate(args.image_size, tmp / "fast")
+        look, look_cpu = whole_trial_rate(args.image_size, tmp / "look", RANDOM_LOOK)
         with reference_settings():
             base, base_cpu = whole_trial_rate(args.image_size, tmp / "ref")
         verdict = "PASS" if rate >= 3.0 else "FAIL"
         print(f"whole trial, one core: {rate:.2f} simulated s / wall s (target >= 3.0: {verdict}); "
               f"{rate_cpu:.2f} per CPU s")
+        print(f"same with the camera's full visual randomisation (textures, lights, exposure, clutter, pose "
+              f"jitter): {look:.2f} simulated s / wall s ({'PASS' if look >= 3.0 else 'FAIL'}); {look_cpu:.2f} per CPU s")
         print(f"baseline (1 ms step, shadows+multisampling on): {base:.2f} simulated s / wall s, "
               f"{base_cpu:.2f} per CPU s; speed-up x{rate / base:.2f}")
         t1, t2 = scaling(args.image_size, args.trials, tmp)
