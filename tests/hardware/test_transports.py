@@ -171,6 +171,11 @@ def test_camera_grabs_stamped_cropped_frames_from_an_mjpeg_stream():
             a, b = cam.next_frame(1.0), cam.next_frame(1.0)
             assert a.frame.shape == (20, 20, 3) and b.index > a.index and b.time_s > a.time_s
             assert abs(int(a.frame[10, 10, 0]) - 200) < 12 and a.frame[10, 10, 2] < 45  # RGB, not BGR; bars cropped
+        with Camera(server.url, size=None, crop=None, reader="mjpeg").start(wait_s=5.0) as cam:
+            c = cam.next_frame(1.0)  # decoded by libjpeg, exactly as the dataset's frames are read
+            from graspstate.control.experiments import jpeg_roundtrip
+
+            np.testing.assert_array_equal(c.frame, jpeg_roundtrip(frame, 95))
     finally:
         stop.set()
         server.stop()

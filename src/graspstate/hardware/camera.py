@@ -1,7 +1,8 @@
 """Wrist camera through OpenCV: a background grabber with capture time stamps, frames shaped like the dataset's.
 
 ``source`` is whatever ``cv2.VideoCapture`` opens: a device index (``0``, a USB camera), a file, or
-a stream URL (the digital twin serves MJPEG over HTTP). Each frame is stamped with the wall clock
+a stream URL (the digital twin serves MJPEG over HTTP). ``reader="mjpeg"`` reads an MJPEG-over-HTTP
+stream part by part and decodes each with ``cv2.imdecode`` instead (see :func:`_mjpeg_http_frames`). Each frame is stamped with the wall clock
 (epoch seconds) when the grab returned, converted BGR -> RGB, cropped (``crop``: ``"center"`` for
 the centred square, ``[x, y, w, h]`` in pixels, or None) and resized to ``size`` with the training
 loader's :func:`~graspstate.data.sources.resize_frame`, so live frames match the stored dataset
@@ -16,7 +17,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Iterator, Sequence
 
 import numpy as np
 
@@ -55,10 +56,12 @@ class Camera:
     """
 
     def __init__(self, source: int | str, size: int | None = 112, crop: str | Sequence[int] | None = "center",
-                 backoff: Backoff | None = None, clock=time.time, queue: int = 3):
+                 backoff: Backoff | None = None, clock=time.time, queue: int = 3, reader: str = "videocapture"):
         if crop is not None and crop != "center" and len(crop) != 4:
             raise ValueError(f"camera crop must be 'center', [x, y, w, h] or None, got {crop!r}")
-        self.source, self.size, self.crop = source, size, crop
+        if reader not in ("videocapture", "mjpeg"):
+            raise ValueError(f"camera reader must be 'videocapture' or 'mjpeg' (HTTP multipart JPEG), got {reader!r}")
+        self.source, self.size, self.crop, self.reader = source, size, crop, reader
         self.backoff = backoff or Backoff()
         self.clock, self._wall = Staleness(), clock
         self.counters = dict.fromkeys(("grabbed", "skipped", "failed_reads", "opens"), 0)
@@ -118,36 +121,86 @@ class Camera:
         return resize_frame(rgb, self.size) if self.size else rgb
 
     def _run(self) -> None:
-        import cv2
-
         index = 0
         while not self._stop.is_set():
-            cap = cv2.VideoCapture(self.source)
             self.counters["opens"] += 1
-            if not cap.isOpened():
-                self.last_error = f"cv2.VideoCapture({self.source!r}) did not open"
-                cap.release()
+            try:
+                for bgr in self._frames_from_source():
+                    stamp = self._wall()
+                    if self._stop.is_set():
+                        break
+                    self._push(CameraFrame(self._prepare(bgr), stamp, index, time.monotonic()))
+                    index += 1
+                    self.backoff.reset()
+            except (OSError, ValueError) as exc:
+                self.last_error = f"{type(exc).__name__}: {exc}"
+            if not self._stop.is_set():
+                self.counters["failed_reads"] += 1
                 self.backoff.wait(self._stop)
-                continue
-            self.backoff.reset()
+
+    def _push(self, frame: CameraFrame) -> None:
+        self.counters["grabbed"] += 1
+        self.clock.mark()
+        with self._cond:
+            self._frames.append(frame)
+            while len(self._frames) > self._queue:
+                self._frames.popleft()
+                self.counters["skipped"] += 1
+            self._seen_any = True
+            self._cond.notify_all()
+
+    def _frames_from_source(self) -> Iterator[np.ndarray]:
+        """BGR frames until the source fails or ends (then the grabber reopens it)."""
+        import cv2
+
+        if self.reader == "mjpeg":
+            yield from _mjpeg_http_frames(self.source, self._stop)
+            return
+        cap = cv2.VideoCapture(self.source)
+        try:
+            if not cap.isOpened():
+                raise OSError(f"cv2.VideoCapture({self.source!r}) did not open")
             while not self._stop.is_set():
                 ok, bgr = cap.read()
-                stamp = self._wall()
                 if not ok or bgr is None or bgr.ndim != 3:
-                    self.counters["failed_reads"] += 1
-                    self.last_error = "read failed"
-                    break
-                frame = CameraFrame(self._prepare(bgr), stamp, index, time.monotonic())
-                index += 1
-                self.counters["grabbed"] += 1
-                self.clock.mark()
-                with self._cond:
-                    self._frames.append(frame)
-                    while len(self._frames) > self._queue:
-                        self._frames.popleft()
-                        self.counters["skipped"] += 1
-                    self._seen_any = True
-                    self._cond.notify_all()
+                    raise OSError("read failed")
+                yield bgr
+        finally:
             cap.release()
-            if not self._stop.is_set():
-                self.backoff.wait(self._stop)
+
+
+def _mjpeg_http_frames(url: str, stop: threading.Event, timeout_s: float = 2.0) -> Iterator[np.ndarray]:
+    """The parts of a ``multipart/x-mixed-replace`` JPEG stream, decoded with ``cv2.imdecode``.
+
+    ``cv2.VideoCapture`` opens such a stream too, but through FFmpeg's MJPEG decoder, whose
+    chroma upsampling differs from libjpeg's (measured on the twin's 48 px frames: up to 42 grey
+    levels on 84 % of the values); ``cv2.imdecode`` is libjpeg-turbo, as PIL, so frames arrive as
+    the dataset's decoder reads them."""
+    import urllib.request
+
+    import cv2
+
+    with urllib.request.urlopen(url, timeout=timeout_s) as stream:
+        while not stop.is_set():
+            line = stream.readline()
+            if not line:
+                raise OSError("the stream ended")
+            if not line.startswith(b"--"):
+                continue
+            length = None
+            while True:  # part headers
+                header = stream.readline()
+                if not header:
+                    raise OSError("the stream ended inside a part's headers")
+                if header in (b"\r\n", b"\n"):
+                    break
+                name, _, value = header.decode("latin-1").partition(":")
+                if name.strip().lower() == "content-length":
+                    length = int(value.strip())
+            if length is None:
+                raise ValueError("an MJPEG part without Content-Length")
+            data = stream.read(length)
+            bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+            if bgr is None:
+                raise ValueError("a part that is not a JPEG")
+            yield bgr

@@ -67,10 +67,15 @@ class CameraSettings:
     # "receipt": each frame stamped when the grab returned; "nominal": the trial's start plus
     # frame index / protocol.camera_hz, a steady frame clock (a triggered camera, or the twin's)
     stamps: str = "receipt"
+    # "videocapture": cv2.VideoCapture(source); "mjpeg": an MJPEG-over-HTTP URL read part by part and
+    # decoded with cv2.imdecode (libjpeg, as the dataset's frames; FFmpeg's decoder differs)
+    reader: str = "videocapture"
 
     def __post_init__(self) -> None:
         if self.stamps not in ("receipt", "nominal"):
             raise ValueError(f"camera.stamps must be 'receipt' or 'nominal', got {self.stamps!r}")
+        if self.reader not in ("videocapture", "mjpeg"):
+            raise ValueError(f"camera.reader must be 'videocapture' or 'mjpeg', got {self.reader!r}")
 
 
 @dataclass(frozen=True)
@@ -168,7 +173,8 @@ def _twin_defaults(twin: TwinConfig, section: str) -> dict:
     if section == "arm":
         return {"kind": "twin", "host": h, "port": twin.arm_port}
     if section == "camera":
-        return {"source": f"http://{h}:{twin.camera_port}/stream.mjpg", "jpeg_quality": None, "stamps": "nominal"}
+        return {"source": f"http://{h}:{twin.camera_port}/stream.mjpg", "jpeg_quality": None, "stamps": "nominal",
+                "reader": "mjpeg"}
     if section == "protocol":
         t = twin.trial_config()
         return {"close_at_s": t.close_start_s, "lift_at_s": t.lift_start_s, "lift_mm": t.lift_mm,

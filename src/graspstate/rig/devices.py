@@ -68,7 +68,8 @@ class Rig:
                                      busy_timeout_s=c.rg2.busy_timeout_s)
             self.gripper.connect()
             self.tactile = XelaClient(c.xela.url, c.xela.sensor).start(wait_s=wait)
-            self.camera = Camera(c.camera.source, self.image_size, c.camera.crop).start(wait_s=wait)
+            self.camera = Camera(c.camera.source, self.image_size, c.camera.crop,
+                                 reader=c.camera.reader).start(wait_s=wait)
             if c.arm.kind == "twin":
                 self.arm = TwinArmClient(c.arm.host, c.arm.port).connect()
             else:
