@@ -8,6 +8,7 @@ can be moved or attached as a whole.
 
 from __future__ import annotations
 
+import datetime
 import shutil
 from pathlib import Path
 from typing import Any, Sequence
@@ -15,10 +16,12 @@ from typing import Any, Sequence
 import numpy as np
 
 from graspstate.control.experiments import summary_markdown
+from graspstate.data.summary import summarize
 from graspstate.domain import LABELS
 
 
 def _pyplot():
+    # lazy: choosing the headless backend is a process-wide setting, made only when a plot is drawn
     import matplotlib
 
     matplotlib.use("Agg")
@@ -101,8 +104,6 @@ def _pct(v: float | None) -> str:
 
 
 def _dataset_section(data: Path, held: Sequence[str], out: Path) -> list[str]:
-    from graspstate.data.summary import summarize
-
     rows = summarize(data)
     lines = ["## Dataset", "", f"Simulated GSA layout at `{data}`.", "",
              "| object | split | cases | sliding | appropriate | excessive | camera frames | tactile frames |",
@@ -182,8 +183,6 @@ def _control_section(batch: dict, out: Path) -> list[str]:
 def write_report(out: Path | str, *, config: dict, data: Path, data_cached: bool, held_out: Sequence[str],
                  variants: Sequence[dict], batch: dict, elapsed_s: float) -> Path:
     """Write ``<out>/report.md`` (atomically) and its PNGs; returns the markdown path."""
-    import datetime
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     when = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")

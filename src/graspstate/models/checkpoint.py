@@ -16,6 +16,8 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from safetensors import safe_open
+from safetensors.torch import load_file, save_file
 
 from graspstate.models.base import GraspStateModel
 from graspstate.models.registry import create_model, model_class
@@ -40,8 +42,6 @@ def _atomic_write(path: Path, write) -> None:
 
 def save_model(model: GraspStateModel, directory: str | Path, metadata: dict[str, Any] | None = None) -> Path:
     """Write ``model`` to ``directory`` (created if needed); ``metadata`` is stored in config.json."""
-    from safetensors.torch import save_file
-
     if not isinstance(model, GraspStateModel):
         raise TypeError(f"save_model needs a registered graspstate model, received {type(model).__name__}")
     directory = Path(directory)
@@ -83,9 +83,6 @@ def read_config(directory: str | Path) -> dict[str, Any]:
 
 def load_model(directory: str | Path, device: torch.device | str = "cpu") -> GraspStateModel:
     """Rebuild the model of a checkpoint, load its weights and return it in eval mode."""
-    from safetensors import safe_open
-    from safetensors.torch import load_file
-
     directory = Path(directory)
     document = read_config(directory)
     config = dict(document["model"])

@@ -20,6 +20,8 @@ import torch
 from torch import nn
 
 from graspstate.models.base import GraspStateModel
+from graspstate.models.checkpoint import load_model
+from graspstate.models.registry import create_model
 
 DEFAULT_OPSET = 17
 TOLERANCE = 1e-4
@@ -97,7 +99,7 @@ def export_onnx(model: GraspStateModel, path: str | Path, opset: int = DEFAULT_O
 
 def onnx_max_abs_error(model: GraspStateModel, path: str | Path, batch_size: int = 2, seed: int = 0) -> float:
     """Largest |onnxruntime - PyTorch| over the logits of one random batch."""
-    import onnxruntime as ort
+    import onnxruntime as ort  # lazy: the optional [export] extra
 
     generator = torch.Generator().manual_seed(seed)
     with _eval_on_cpu(model) as cpu_model, torch.inference_mode():
@@ -133,9 +135,6 @@ def export_command(
     **config,
 ) -> int:
     """``graspstate export``: write a checkpoint's model (or a freshly initialised one) as ONNX."""
-    from graspstate.models.checkpoint import load_model
-    from graspstate.models.registry import create_model
-
     if (checkpoint is None) == (name is None):
         raise ValueError("export: give exactly one of a checkpoint directory or a model name")
     if checkpoint is not None:

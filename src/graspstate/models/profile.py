@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from graspstate.domain import PAPER_SIZES_M
 from graspstate.models.base import GraspStateModel
-from graspstate.models.registry import create_model, list_models
+from graspstate.models.registry import build_config, create_model, list_models
 
 
 def count_parameters(model: torch.nn.Module) -> int:
@@ -218,8 +218,6 @@ def print_models(
     Families that do not support the requested options (say, late fusion with one modality) are
     left out of the table with a note rather than failing the whole command.
     """
-    from graspstate.models.registry import build_config
-
     names = list(names) if names else list_models()
     usable, skipped = [], []
     for name in names:

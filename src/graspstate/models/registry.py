@@ -5,6 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Callable, TypeVar
 
+import yaml
+
 from graspstate.models.base import GraspStateModel, ModelConfig
 
 _REGISTRY: dict[str, type[GraspStateModel]] = {}
@@ -56,8 +58,6 @@ def create_model(name: str, **config: Any) -> GraspStateModel:
 
 def create_model_from_yaml(path: str | Path) -> GraspStateModel:
     """Build from a YAML mapping with a ``name`` key and the family's options."""
-    import yaml
-
     path = Path(path)
     values = yaml.safe_load(path.read_text()) or {}
     if not isinstance(values, dict) or "name" not in values:

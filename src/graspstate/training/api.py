@@ -9,6 +9,8 @@ from torch import nn
 
 from graspstate.runs import CONFIG_FILE
 from graspstate.training.config import TrainConfig
+from graspstate.training.data_setup import build_run_data, default_model_factory
+from graspstate.training.distributed import init_distributed, local_rank_from_env, main_rank_first, resolve_device
 from graspstate.training.loop import RunData, Trainer, TrainResult
 
 
@@ -20,9 +22,6 @@ def train(config: TrainConfig, out: Path | str, *, resume: bool = False, progres
     ``data`` / ``model_factory`` replace the datasets built from ``config.data`` and the registry
     model (used by tests and by callers that hold datasets in memory).
     """
-    from graspstate.training.data_setup import build_run_data, default_model_factory
-    from graspstate.training.distributed import init_distributed, local_rank_from_env, main_rank_first, resolve_device
-
     out = Path(out)
     if data is None:
         ctx = init_distributed(resolve_device(config.device, local_rank_from_env()))

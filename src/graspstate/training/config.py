@@ -22,6 +22,7 @@ from typing import Any, Mapping
 
 import yaml
 
+from graspstate.data.dataset import VisualAugment
 from graspstate.data.windows import INTERVAL_MODES, START_OFFSET_PRESETS, WindowSpec
 
 
@@ -138,8 +139,6 @@ class TrainConfig:
         """The :class:`~graspstate.data.dataset.VisualAugment` of ``augment`` (None when off)."""
         if self.augment is None:
             return None
-        from graspstate.data.dataset import VisualAugment
-
         valid = [f.name for f in fields(VisualAugment)]
         unknown = [k for k in self.augment if k not in valid]
         if unknown:

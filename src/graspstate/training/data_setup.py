@@ -15,6 +15,12 @@ import numpy as np
 from torch import nn
 from torch.utils.data import Dataset, Subset
 
+from graspstate.data.dataset import build_datasets
+from graspstate.data.layout import list_cases
+from graspstate.data.normalize import ChannelStats
+from graspstate.data.splits import Split, make_split
+from graspstate.data.windows import WindowSpec
+from graspstate.models.registry import create_model
 from graspstate.runs import SPLIT_FILE, STATS_FILE
 from graspstate.training.config import ConfigError, TrainConfig
 from graspstate.training.loop import DatasetError, RunData, dataset_labels
@@ -34,8 +40,6 @@ def model_options(config: TrainConfig) -> dict[str, Any]:
 
 
 def default_model_factory(config: TrainConfig) -> nn.Module:
-    from graspstate.models.registry import create_model
-
     return create_model(config.model, **model_options(config))
 
 
@@ -54,11 +58,6 @@ def stratified_fraction(ds: Dataset, fraction: float, seed: int) -> Dataset:
 
 def build_run_data(config: TrainConfig, run_dir: Path | str | None = None, progress: bool = True) -> RunData:
     """Datasets for ``config``; reuses ``split.json`` / ``stats.json`` from ``run_dir`` when present."""
-    from graspstate.data.dataset import build_datasets
-    from graspstate.data.layout import list_cases
-    from graspstate.data.normalize import ChannelStats
-    from graspstate.data.splits import Split, make_split
-
     if config.data is None:
         raise ConfigError("data: no dataset root given (use --data ROOT or 'data:' in the config)")
     root = Path(config.data)

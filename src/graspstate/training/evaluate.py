@@ -15,9 +15,13 @@ from typing import Any
 import numpy as np
 from torch import nn
 
+from graspstate.models.profile import count_flops, count_parameters, forward_seconds
 from graspstate.runs import CONFIG_FILE, load_best_model, read_run_config
 from graspstate.training import checkpoints as ckpt
 from graspstate.training.config import TrainConfig
+from graspstate.training.data_setup import build_run_data
+from graspstate.training.distributed import resolve_device
+from graspstate.training.loop import score_dataset
 from graspstate.training.metrics import Metrics, plot_confusion
 
 SPLITS = ("train", "val", "test")
@@ -36,8 +40,6 @@ class ModelCost:
 
 def model_cost(model: nn.Module, repeats: int = 20) -> ModelCost:
     """Size, FLOPs and batch-1 latency (on the model's device) via ``models.profile``."""
-    from graspstate.models.profile import count_flops, count_parameters, forward_seconds
-
     return ModelCost(count_parameters(model), count_flops(model, batch_size=1),
                      1000.0 * forward_seconds(model, batch_size=1, repeats=repeats))
 
@@ -71,10 +73,6 @@ def format_markdown(title: str, metrics: Metrics, cost: ModelCost | None, extra:
 def evaluate_run(run: Path | str, data: Path | str | None = None, split: str = "test",
                  progress: bool = True, latency_repeats: int = 20) -> dict[str, Any]:
     """Score ``run``'s best model on ``split`` (rebuilt with the run's own split and stats)."""
-    from graspstate.training.data_setup import build_run_data
-    from graspstate.training.distributed import resolve_device
-    from graspstate.training.loop import score_dataset
-
     if split not in SPLITS:
         raise ValueError(f"split: expected one of {', '.join(SPLITS)}, got {split!r}")
     run = Path(run)

@@ -21,7 +21,7 @@ from graspstate.training.checkpoints import atomic_write_text
 
 def default_tensorboard_factory(log_dir: Path):
     """A ``SummaryWriter`` for ``log_dir``; a clear error when the pinned package is missing."""
-    try:
+    try:  # lazy: slow to import, and only a run that logs to TensorBoard needs it
         from torch.utils.tensorboard import SummaryWriter
     except ImportError:
         raise RuntimeError("tensorboard: TensorBoard logging is on (TrainConfig.tensorboard) but the tensorboard "

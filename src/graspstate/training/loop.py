@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import random
 import queue
 import threading
 import time
@@ -22,10 +23,13 @@ from typing import Any, Callable, Iterator, Sequence
 import numpy as np
 import torch
 from torch import nn
+from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, Sampler
 from tqdm.auto import tqdm
 
+from graspstate.data.dataset import AugmentedWindows
 from graspstate.domain import LABELS
+from graspstate.models.checkpoint import load_model
 from graspstate.models.blocks import xavier_init  # the paper's init: Xavier-uniform weights, zero biases
 from graspstate.runs import BEST_DIR, CHECKPOINT_DIR, CONFIG_FILE, LAST_FILE, RESULT_FILE
 from graspstate.runs import CheckpointMismatchError, check_model_config, config_differences
@@ -124,8 +128,6 @@ def check_run_data(data: RunData, num_classes: int = len(LABELS)) -> None:
 
 
 def seed_everything(seed: int) -> None:
-    import random
-
     random.seed(seed)
     np.random.seed(seed)
     torch.manual_seed(seed)
@@ -276,13 +278,14 @@ class Trainer:
         check_run_data(data)
         augment = config.visual_augment()
         if augment is not None:  # the training split only: validation and test stay as recorded
-            from graspstate.data.dataset import AugmentedWindows
-
             self.data = data = replace(data, train=AugmentedWindows(data.train, augment, config.seed,
                                                                    dataset_labels(data.train)))
         seed_everything(config.seed)
         self.model = model_factory(config)
         if config.init == "xavier":
+            # Every registered family already Xavier-initialises itself; this second draw is kept
+            # because removing it changes the RNG stream and so every trained run (and the demo's
+            # figures). It matters only for a model_factory whose model does not.
             xavier_init(self.model)
         if not isinstance(getattr(self.model, "config", None), dict):
             raise TypeError(f"model {config.model!r} has no JSON-able .config dict (the models contract)")
@@ -295,8 +298,6 @@ class Trainer:
         self._start(resume)
         self.net: nn.Module = self.model
         if self.ctx.distributed:
-            from torch.nn.parallel import DistributedDataParallel
-
             self.net = DistributedDataParallel(self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
         self.logger = MetricsLogger(self.out, enabled=self.ctx.is_main,
                                     tensorboard_factory=tensorboard_factory if config.tensorboard else None,
@@ -433,8 +434,6 @@ class Trainer:
         """Score the best model on the test split, once, on rank 0."""
         if not self.ctx.is_main:
             return None
-        from graspstate.models.checkpoint import load_model
-
         best = load_model(self.out / BEST_DIR)
         check_model_config(best.config, self.model.config, self.out / BEST_DIR)
         self.model.load_state_dict(best.state_dict())

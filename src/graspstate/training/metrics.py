@@ -120,6 +120,7 @@ def compute_metrics(y_true, y_pred, num_classes: int = len(LABELS),
 def plot_confusion(cm: np.ndarray, path: str | Path, title: str = "",
                    class_names: Sequence[str] = LABELS) -> Path:
     """Write the per-true-class normalised confusion matrix as a PNG (headless Agg backend)."""
+    # lazy: choosing the headless backend is a process-wide setting, made only when a plot is drawn
     import matplotlib
 
     matplotlib.use("Agg", force=True)

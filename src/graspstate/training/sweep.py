@@ -22,10 +22,15 @@ from typing import Any, Callable
 
 import numpy as np
 
+from graspstate.cluster import EXECUTORS, ray_map
 from graspstate.domain import PAPER_SIZES_M
+from graspstate.models.profile import count_parameters_of
 from graspstate.runs import CONFIG_FILE, RESULT_FILE
 from graspstate.training import checkpoints as ckpt
+from graspstate.training.api import train
 from graspstate.training.config import ConfigError, TrainConfig
+from graspstate.training.data_setup import model_options
+from graspstate.training.metrics import plot_confusion
 
 
 @dataclass(frozen=True)
@@ -190,13 +195,7 @@ def sweep(base: TrainConfig, tables: list[str], out: Path | str, scale: SweepSca
     run folders are written by the workers, so ``out`` must be a path every worker sees (one
     machine, or shared storage). The tables are collected here when all columns are done.
     """
-    from graspstate.cluster import EXECUTORS, ray_map
-    from graspstate.models.profile import count_parameters_of
-    from graspstate.training.data_setup import model_options
-    from graspstate.training.metrics import plot_confusion
-
-    if train_fn is None:
-        from graspstate.training.api import train as train_fn
+    train_fn = train_fn or train
     if executor not in EXECUTORS:
         raise ConfigError(f"--executor: expected one of {', '.join(EXECUTORS)}, got {executor!r}")
     names = list(TABLES) if tables == ["all"] or "all" in tables else tables
