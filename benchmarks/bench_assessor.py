@@ -44,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
         torch.set_num_threads(args.threads)
 
     spec = WindowSpec(length=args.length)
-    model = create_model(args.model, seq_len=args.length, image_size=args.image_size).eval()
+    model = create_model(args.model, length=args.length, image_size=args.image_size).eval()
     assessor = GraspStateAssessor(model, None, spec, AssessorConfig(time_units_per_second=1000.0))
     rng = np.random.default_rng(0)
     camera = rng.integers(0, 256, (8, args.camera_size, args.camera_size, 3), dtype=np.uint8)

@@ -12,6 +12,7 @@ PACKAGE = Path(graspstate.__file__).parent
 # module or sub-package -> graspstate modules it must never import (directly, at any depth in the file)
 FORBIDDEN = {
     "domain": {"*"},
+    "config": {"*"},
     "data": {"models", "training", "sim", "control", "hardware", "app", "runs"},
     "models": {"data", "training", "sim", "control", "hardware", "app", "runs"},
     "runs": {"training", "sim", "control", "hardware", "app"},

@@ -1,8 +1,10 @@
 """The ``graspstate`` command: a thin argparse layer over functions callable from Python.
 
 Each sub-command lives in its own section: an ``_add_<name>`` function that declares the
-arguments and a handler that imports lazily (so ``graspstate --help`` stays fast) and calls the
-library function.
+arguments and a handler that calls the library function. A command's options come from its config
+dataclass (:func:`graspstate.config.add_config_arguments`: one flag per field, with the field's
+help and default), so a new config field is a new flag without a second edit. Only the command
+being run declares its arguments (and imports its configs), so ``graspstate --help`` stays fast.
 """
 
 from __future__ import annotations
@@ -10,7 +12,10 @@ from __future__ import annotations
 import argparse
 import contextlib
 import sys
+from pathlib import Path
 from typing import Callable
+
+from graspstate.config import add_config_arguments, given_arguments
 
 Handler = Callable[[argparse.Namespace], int]
 _COMMANDS: list[tuple[str, str, Callable[[argparse.ArgumentParser], None], Handler]] = []
@@ -51,13 +56,13 @@ def arguments(adder: Callable[[argparse.ArgumentParser], None]):
 def _add_data_root(p: argparse.ArgumentParser) -> None:
     p.add_argument("root", help="dataset root: <root>/<object>/<width>_<force>_<label>/")
     p.add_argument("--tactile-csv", default=None, metavar="DIR",
-                   help="root of a raw-tactile CSV tree to use instead of the tactile JPGs")
+                   help="root of a raw-tactile CSV tree to use instead of the tactile JPGs (default: the JPGs)")
 
 
 def _add_validate(p: argparse.ArgumentParser) -> None:
     _add_data_root(p)
     p.add_argument("--headers-only", action="store_true",
-                   help="read image headers only (faster; misses truncated JPGs)")
+                   help="read image headers only: faster, misses truncated JPGs (default: decode every image)")
 
 
 @command("validate", "check a GSA-layout dataset and list every problem (non-zero exit when any)")
@@ -80,25 +85,27 @@ def _info(args) -> int:
 
 
 def _add_model_options(p: argparse.ArgumentParser) -> None:
-    """Options common to every model family (left out: each family's default)."""
-    p.add_argument("--image-size", type=int, help="visual frame side in pixels (default: each model's, 112)")
-    p.add_argument("--seq-len", type=int, help="visual frames per window m; tactile uses 2m (default 5)")
-    p.add_argument("--modality", choices=["fusion", "visual", "tactile"], help="inputs used (default fusion)")
+    """Options common to every model family (left out: each family's own default)."""
+    from graspstate.models.base import ModelConfig
+
+    add_config_arguments(p, ModelConfig, title="model options (every family; left out: the family's default)")
 
 
 def _model_options(args) -> dict:
-    pairs = {"image_size": args.image_size, "seq_len": args.seq_len, "modality": args.modality}
-    return {k: v for k, v in pairs.items() if v is not None}
+    from graspstate.models.base import ModelConfig
+
+    return given_arguments(args, ModelConfig)
 
 
 def _add_models(p: argparse.ArgumentParser) -> None:
     p.add_argument("names", nargs="*", help="models to profile (default: every registered model)")
     _add_model_options(p)
-    p.add_argument("--repeats", type=int, default=5, help="timed runs per measurement (median reported)")
-    p.add_argument("--no-timing", action="store_true", help="only parameters and FLOPs")
-    p.add_argument("--device", default="cpu", help="device for the timings, e.g. cpu or cuda")
+    p.add_argument("--repeats", type=int, default=5, help="timed runs per measurement, median reported (default: 5)")
+    p.add_argument("--no-timing", action="store_true", help="only parameters and FLOPs (default: timed too)")
+    p.add_argument("--device", default="cpu", help="device for the timings, e.g. cpu or cuda (default: cpu)")
     p.add_argument("--threads", type=int, help="intra-op CPU threads for the timings (default: PyTorch's)")
-    p.add_argument("--paper", action="store_true", help="print C3D-VTFN's sizes beside the paper's Tables II, IV, V instead")
+    p.add_argument("--paper", action="store_true",
+                   help="print C3D-VTFN's sizes beside the paper's Tables II, IV, V instead (default: off)")
 
 
 @command("models", "table of registered models: parameters, FLOPs per sample, CPU latency and throughput")
@@ -125,12 +132,12 @@ def _models(args) -> int:
 
 def _add_export(p: argparse.ArgumentParser) -> None:
     source = p.add_mutually_exclusive_group(required=True)
-    source.add_argument("--checkpoint", help="checkpoint directory (model.safetensors + config.json)")
-    source.add_argument("--model", help="registered model name, exported with fresh weights")
-    p.add_argument("--out", required=True, help="ONNX file to write")
+    source.add_argument("--checkpoint", help="checkpoint directory: model.safetensors + config.json (default: none)")
+    source.add_argument("--model", help="registered model name, exported with fresh weights (default: none)")
+    p.add_argument("--out", required=True, help="ONNX file to write (required)")
     _add_model_options(p)
-    p.add_argument("--opset", type=int, default=17, help="ONNX opset version")
-    p.add_argument("--no-verify", action="store_true", help="skip the onnxruntime-vs-PyTorch check")
+    p.add_argument("--opset", type=int, default=17, help="ONNX opset version (default: 17)")
+    p.add_argument("--no-verify", action="store_true", help="skip the onnxruntime-vs-PyTorch check (default: check)")
 
 
 @command("export", "export a model to ONNX and check onnxruntime against PyTorch")
@@ -171,24 +178,13 @@ def _training_errors(fn: Handler) -> Handler:
 
 
 def _add_train(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", help="dataset root in the GSA layout")
-    p.add_argument("--model", help="registered model name (see 'graspstate models')")
-    p.add_argument("--out", required=True, help="run folder (checkpoints, logs, split, stats)")
-    p.add_argument("--config", help="YAML file of TrainConfig keys; flags override it")
-    p.add_argument("--preset", choices=("default", "paper"),
-                   help="paper: the paper's values verbatim (Adam lr 1e-7, batch 8, the reference's per-object "
-                        "start offsets); default: lr 1e-4, no offset")
-    p.add_argument("--interval-mode", choices=("window-step", "frame-step"),
-                   help="what --interval steps: window starts (the reference's reading, default) or frames in a window")
-    p.add_argument("--resume", action="store_true", help="continue from the run's 'last' checkpoint")
-    for flag, kind in (("--epochs", int), ("--batch-size", int), ("--lr", float), ("--seed", int),
-                       ("--length", int), ("--interval", int), ("--image-size", int), ("--num-workers", int),
-                       ("--patience", int), ("--checkpoint-every-steps", int), ("--data-fraction", float)):
-        p.add_argument(flag, type=kind)
-    p.add_argument("--device", choices=("auto", "cpu", "cuda"))
-    p.add_argument("--cache-dir", help="packed uint8 frame cache (decode each case once)")
-    p.add_argument("--test-objects", nargs="+", help="objects held out for test (default: the reference's)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    from graspstate.training.config import TrainConfig
+
+    p.add_argument("--out", required=True, help="run folder: checkpoints, logs, split, stats (required)")
+    p.add_argument("--config", help="YAML of TrainConfig keys; flags override it (default: none)")
+    p.add_argument("--resume", action="store_true", help="continue from the run's 'last' checkpoint (default: off)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars (default: shown)")
+    add_config_arguments(p, TrainConfig, defaults=TrainConfig.preset_defaults, title="TrainConfig (over --config)")
 
 
 @command("train", "train a model; select on validation, score test once (torchrun for several processes)")
@@ -196,11 +192,9 @@ def _add_train(p: argparse.ArgumentParser) -> None:
 @arguments(_add_train)
 def _train(args) -> int:
     from graspstate.training.api import resolve_config, train
+    from graspstate.training.config import TrainConfig
 
-    keys = ("data", "model", "preset", "epochs", "batch_size", "lr", "seed", "length", "interval", "interval_mode",
-            "image_size",
-            "num_workers", "patience", "checkpoint_every_steps", "data_fraction", "device", "cache_dir", "test_objects")
-    config = resolve_config(args.config, args.out, args.resume, **{k: getattr(args, k) for k in keys})
+    config = resolve_config(args.config, args.out, args.resume, **given_arguments(args, TrainConfig))
     result = train(config, args.out, resume=args.resume, progress=not args.no_progress)
     if result.test is not None:
         t = result.test
@@ -212,18 +206,16 @@ def _train(args) -> int:
 
 
 def _add_evaluate(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--run", required=True, help="run folder written by 'graspstate train'")
+    p.add_argument("--run", required=True, help="run folder written by 'graspstate train' (required)")
     p.add_argument("--data", help="dataset root (default: the one the run was trained on)")
-    p.add_argument("--split", default="test", choices=("train", "val", "test"))
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--split", default="test", choices=("train", "val", "test"), help="split scored (default: test)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars (default: shown)")
 
 
 @command("evaluate", "score a run's best model: macro P/R/F1, per class, confusion PNG, size, FLOPs, latency")
 @_training_errors
 @arguments(_add_evaluate)
 def _evaluate(args) -> int:
-    from pathlib import Path
-
     from graspstate.training.evaluate import evaluate_run
 
     evaluate_run(args.run, args.data, args.split, progress=not args.no_progress)
@@ -232,20 +224,22 @@ def _evaluate(args) -> int:
 
 
 def _add_sweep(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--table", required=True, nargs="+", choices=("length", "interval", "image-size", "modality", "all"))
-    p.add_argument("--data", required=True, help="dataset root in the GSA layout")
-    p.add_argument("--out", required=True, help="folder for the runs, tables and figures")
-    p.add_argument("--model", help="model of every column (default: the config's, else the paper's c3d_vtfn)")
-    p.add_argument("--config", help="YAML TrainConfig every column starts from")
+    from graspstate.training.config import TrainConfig
+    from graspstate.training.sweep import TABLES
+
+    p.add_argument("--table", required=True, nargs="+", choices=(*TABLES, "all"), help="tables to run (required)")
+    p.add_argument("--out", required=True, help="folder for the runs, tables and figures (required)")
+    p.add_argument("--config", help="YAML TrainConfig every column starts from; flags override it (default: none)")
     p.add_argument("--scale", default="full",
-                   help="full | cpu | tiny, or epochs=N,fraction=F,image_cap=S (printed in every table)")
-    p.add_argument("--cache-dir", help="packed uint8 frame cache")
+                   help="full | cpu | tiny, or epochs=N,fraction=F,image_cap=S, printed in every table (default: full)")
     p.add_argument("--executor", choices=("local", "ray"), default="local",
-                   help="one column after another here, or every column as a task on a Ray cluster")
+                   help="one column after another here, or every column as a task on a Ray cluster (default: local)")
     p.add_argument("--address", default=None, help="Ray cluster address (default: start a local one)")
-    p.add_argument("--task-cpus", type=float, default=1, help="CPUs each column's Ray task asks for")
-    p.add_argument("--task-gpus", type=float, default=0, help="GPUs each column's Ray task asks for (e.g. 1 or 0.5)")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--task-cpus", type=float, default=1, help="CPUs each column's Ray task asks for (default: 1)")
+    p.add_argument("--task-gpus", type=float, default=0,
+                   help="GPUs each column's Ray task asks for, e.g. 1 or 0.5 (default: 0)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars (default: shown)")
+    add_config_arguments(p, TrainConfig, defaults=TrainConfig.preset_defaults, title="TrainConfig of every column")
 
 
 @command("sweep", "the paper's ablation Tables II-V: train every setting, tables beside the paper's numbers")
@@ -253,10 +247,11 @@ def _add_sweep(p: argparse.ArgumentParser) -> None:
 @arguments(_add_sweep)
 def _sweep(args) -> int:
     from graspstate.training.api import resolve_config
+    from graspstate.training.config import TrainConfig
     from graspstate.training.sweep import SweepScale, sweep
 
     scale = SweepScale.parse(args.scale)
-    base = resolve_config(args.config, args.out, False, data=args.data, model=args.model, cache_dir=args.cache_dir)
+    base = resolve_config(args.config, args.out, False, **given_arguments(args, TrainConfig))
     for path in sweep(base, args.table, args.out, scale, progress=not args.no_progress, executor=args.executor,
                       address=args.address, task_cpus=args.task_cpus, task_gpus=args.task_gpus).values():
         print(path.read_text())
@@ -265,22 +260,27 @@ def _sweep(args) -> int:
 
 # ------------------------------------------------------------------ sim: simulate
 
+def _add_trial_config(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--trial-config", help="YAML of sim.trial.TrialConfig fields: timing, thresholds, sensor, camera "
+                                           "(default: the simulator's defaults)")
+
+
+def _trial_config(args):
+    from graspstate.sim.trial import TrialConfig
+
+    return TrialConfig.from_yaml(args.trial_config) if args.trial_config else TrialConfig()
+
+
 def _add_simulate(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", required=True, help="dataset root to write (or resume) in the GSA layout")
-    p.add_argument("--objects", nargs="+", default=None, help="catalogue object names (default: all 16)")
-    p.add_argument("--trials-per-object", type=int, default=60)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=1,
-                   help="parallel worker processes (with --executor ray and no --address: the local cluster's CPUs)")
-    p.add_argument("--executor", choices=("local", "ray"), default="local",
-                   help="local processes, or the trials spread over a Ray cluster's workers (same bytes)")
-    p.add_argument("--address", default=None, help="Ray cluster address (ray start --head prints it; 'auto')")
-    p.add_argument("--image-size", type=int, default=112, help="wrist-camera frame size in pixels (square)")
-    p.add_argument("--held-out", nargs="*", default=None,
-                   help="objects kept out of training (default: the catalogue's three)")
+    from graspstate.sim.generate import GenerateOptions
+
+    p.add_argument("--out", required=True, help="dataset root to write (or resume) in the GSA layout (required)")
+    p.add_argument("--objects", nargs="+", default=None, help="catalogue object names (default: all of them)")
     p.add_argument("--catalogue", default=None, help="object catalogue YAML (default: the packaged one)")
-    p.add_argument("--trial-config", default=None, help="YAML of TrialConfig fields (timing, thresholds)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--config", help="YAML of GenerateOptions keys; flags override it (default: none)")
+    _add_trial_config(p)
+    p.add_argument("--no-progress", action="store_true", help="no progress bars (default: shown)")
+    add_config_arguments(p, GenerateOptions, title="GenerateOptions (over --config)")
 
 
 @command("simulate", "generate (or resume) a simulated GSA dataset with physics labels")
@@ -288,15 +288,10 @@ def _add_simulate(p: argparse.ArgumentParser) -> None:
 def _simulate(args) -> int:
     from graspstate.sim.generate import GenerateOptions, format_summary, simulate
     from graspstate.sim.objects import load_catalogue
-    from graspstate.sim.trial import TrialConfig
 
-    options = GenerateOptions(
-        trials_per_object=args.trials_per_object, seed=args.seed, workers=args.workers,
-        image_size=args.image_size, held_out=None if args.held_out is None else tuple(args.held_out),
-        progress=not args.no_progress, executor=args.executor, address=args.address,
-    )
-    config = TrialConfig.from_yaml(args.trial_config) if args.trial_config else TrialConfig()
-    rows = simulate(args.out, args.objects, options, config, load_catalogue(args.catalogue))
+    given = {**given_arguments(args, GenerateOptions), "progress": not args.no_progress}
+    options = GenerateOptions.from_yaml(args.config, **given) if args.config else GenerateOptions(**given)
+    rows = simulate(args.out, args.objects, options, _trial_config(args), load_catalogue(args.catalogue))
     print(format_summary(rows))
     return 0
 
@@ -304,15 +299,20 @@ def _simulate(args) -> int:
 # ------------------------------------------------------------------ control: control, demo
 
 def _add_control(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--run", required=True, help="training run folder (best/, stats.json, split.json)")
-    p.add_argument("--object", help="one catalogue object; omit for the batch over the run's held-out objects")
-    p.add_argument("--start", choices=["sliding", "excessive"], help="preset (default: both in batch mode)")
-    p.add_argument("--controller", action="append", choices=["hold", "paper", "paper-corrected", "adaptive"],
-                   help="repeatable; default: adaptive for one object, paper, paper-corrected and adaptive in batch mode")
+    from graspstate.control.experiments import ExperimentConfig, STARTS
+    from graspstate.control.policies import list_controllers
+
+    p.add_argument("--run", required=True, help="training run folder: best/, stats.json, split.json (required)")
+    p.add_argument("--object", help="one catalogue object (default: the batch over the run's held-out objects)")
+    p.add_argument("--start", choices=STARTS, help="starting preset (default: both in batch mode; required with --object)")
+    p.add_argument("--controller", action="append", choices=list_controllers(),
+                   help="repeatable (default: adaptive for one object; paper, paper-corrected and adaptive in batch mode)")
     p.add_argument("--out", help="output folder (default: RUN/control)")
-    p.add_argument("--force-quantum", type=float, help="quantise force commands (2 = the older RG2)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--view", metavar="F.rrd|spawn|URL", help="live view to Rerun: a .rrd file, a spawned viewer or a gRPC URL")
+    p.add_argument("--config", help="YAML of ExperimentConfig keys; flags override it (default: none)")
+    _add_trial_config(p)
+    add_config_arguments(p, ExperimentConfig, title="ExperimentConfig (over --config)")
+    p.add_argument("--view", metavar="F.rrd|spawn|URL",
+                   help="live view to Rerun: a .rrd file, a spawned viewer or a gRPC URL (default: none)")
 
 
 @command("control", "closed-loop grasp adjustment in the simulator, with and without adjustment (PNG + JSON)")
@@ -321,13 +321,15 @@ def _control(args) -> int:
     from graspstate.control.experiments import ExperimentConfig
 
     try:
-        return _control_run(args, ExperimentConfig(force_quantum_n=args.force_quantum, seed=args.seed))
+        given = given_arguments(args, ExperimentConfig)
+        config = ExperimentConfig.from_yaml(args.config, **given) if args.config else ExperimentConfig(**given)
+        return _control_run(args, config, _trial_config(args))
     except (ValueError, KeyError, FileNotFoundError) as exc:
         print(f"graspstate control: {exc}", file=sys.stderr)
         return 2
 
 
-def _control_run(args, config) -> int:
+def _control_run(args, config, trial_config) -> int:
     from graspstate.control.experiments import DEFAULT_CONTROLLERS, STARTS, run_batch, run_control, summary_markdown
 
     if args.object:
@@ -339,7 +341,7 @@ def _control_run(args, config) -> int:
             return 2
         with _view(args.view) as view:
             result = run_control(args.run, args.object, args.start, (args.controller or ["adaptive"])[0], args.out,
-                                 config, view=view)
+                                 config, trial_config, view=view)
         for row in result["scores"]:
             print(row)
         print(f"plot: {result['png']}\ntraces: {result['json']}")
@@ -347,15 +349,17 @@ def _control_run(args, config) -> int:
     starts = [args.start] if args.start else list(STARTS)
     with _view(args.view) as view:
         result = run_batch(args.run, None, starts, args.controller or list(DEFAULT_CONTROLLERS), args.out, config,
-                           view=view)
+                           trial_config, view=view)
     print(summary_markdown(result["summary"]))
     print(f"plots: {', '.join(result['pngs'])}")
     return 0
 
 
 def _add_demo(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", help="output folder (default runs/demo)")
-    p.add_argument("--config", help="YAML of DemoConfig keys (scale of the job)")
+    from graspstate.app.demo import DemoConfig
+
+    p.add_argument("--config", help="YAML of DemoConfig keys (the scale of the job); flags override it (default: none)")
+    add_config_arguments(p, DemoConfig, title="DemoConfig (over --config)")
 
 
 @command("demo", "the main job: simulate, train, evaluate, closed loop, one report")
@@ -363,9 +367,9 @@ def _add_demo(p: argparse.ArgumentParser) -> None:
 def _demo(args) -> int:
     from graspstate.app.demo import DemoConfig, run_demo
 
-    overrides = {"out": args.out} if args.out else {}
+    given = given_arguments(args, DemoConfig)
     try:
-        config = DemoConfig.from_yaml(args.config, **overrides) if args.config else DemoConfig(**overrides)
+        config = DemoConfig.from_yaml(args.config, **given) if args.config else DemoConfig.from_dict(given, "command line")
     except ValueError as exc:
         print(f"graspstate demo: {exc}", file=sys.stderr)
         return 2
@@ -491,22 +495,25 @@ def _twin_run(args) -> int:
     return 0
 
 
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="graspstate", description=__doc__.splitlines()[0])
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; with ``argv``, only the command named there declares its (config-made) arguments."""
     from graspstate import __version__
 
+    parser = argparse.ArgumentParser(prog="graspstate", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"graspstate {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    named = next((a for a in argv if not a.startswith("-")), None) if argv is not None else None
     for name, help_text, add, fn in _COMMANDS:
         p = sub.add_parser(name, help=help_text, description=help_text)
-        add(p)
+        if argv is None or name == named:
+            add(p)
         p.set_defaults(_handler=fn)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     if not getattr(args, "_handler", None):
         parser.print_help()

@@ -119,10 +119,10 @@ class GripperLimits:
 # ---------------------------------------------------------------------- the paper's model sizes
 
 # The paper's "Size (M)" rows (Tables II-V): millions of parameters of C3D-VTFN at its defaults
-# except the one setting (``seq_len`` = the window length, ``interval``, ``image_size``,
+# except the one setting (``length`` = the window length, ``interval``, ``image_size``,
 # ``modality``). Table II prints "78.53 ... 78.54" for the whole length row.
 PAPER_SIZES_M: dict[str, dict[Any, float]] = {
-    "seq_len": {3: 78.53, 4: 78.53, 5: 78.53, 6: 78.54, 7: 78.54, 8: 78.54},
+    "length": {3: 78.53, 4: 78.53, 5: 78.53, 6: 78.54, 7: 78.54, 8: 78.54},
     "interval": {1: 78.53, 2: 78.53, 3: 78.53},
     "image_size": {32: 55.53, 64: 64.37, 112: 78.53, 224: 92.69, 512: 106.84},
     "modality": {"tactile": 0.01, "visual": 78.52, "fusion": 78.53},

@@ -87,7 +87,7 @@ def run_window(config: Mapping[str, Any]) -> WindowSpec:
 
 def expected_model_config(config: Mapping[str, Any]) -> dict[str, Any]:
     """What the run's best model must have been built with: its name, window length and image size."""
-    return {"name": config["model"], "seq_len": config["length"], "image_size": config["image_size"],
+    return {"name": config["model"], "length": config["length"], "image_size": config["image_size"],
             **config.get("model_config", {})}
 
 

@@ -67,7 +67,7 @@ def test_window_start_offset_is_the_first_lift_frame_unless_given():
     assert DemoConfig(trial={"lift_start_s": 0.5, "camera_hz": 20.0}).window_start_offset() == 10
     assert DemoConfig(start_offset=0).window_start_offset() == 0
     for bad in (-1, 1.5, True):
-        with pytest.raises(ValueError, match="start_offset must be an integer >= 0 or None"):
+        with pytest.raises(ValueError, match="start_offset: expected an integer >= 0 or null"):
             DemoConfig(start_offset=bad)
 
 
@@ -111,7 +111,7 @@ def test_demo_config_validation_and_yaml(tmp_path):
     path.write_text(yaml.safe_dump({"epochs": 2, "image_size": 32}))
     assert DemoConfig.from_yaml(path, out="x").epochs == 2
     path.write_text(yaml.safe_dump({"epoch": 2}))
-    with pytest.raises(ValueError, match=r"unknown key\(s\) \['epoch'\]"):
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['epoch'\] of DemoConfig"):
         DemoConfig.from_yaml(path)
     with pytest.raises(ValueError, match="modalities"):
         DemoConfig(modalities=("visual", "smell"))

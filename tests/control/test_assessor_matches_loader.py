@@ -44,7 +44,7 @@ def test_recorded_trial_streams_into_the_loaders_exact_tensors(tmp_path):
     stats = ChannelStats((0.4, 0.5, 0.3), (0.2, 0.25, 0.3), (0.45, 0.4, 0.35), (0.1, 0.12, 0.2))
     ds = GSAWindowDataset(root, ["appbox"], spec, image_size=16, stats=stats, progress=False)
     torch.manual_seed(0)
-    model = _Capture(create_model("compact_c3d", seq_len=3, image_size=16, width=4).eval())
+    model = _Capture(create_model("compact_c3d", length=3, image_size=16, width=4).eval())
     for case_index, key in enumerate(ds.case_keys):
         recording = read_case(root / key)
         assessor = GraspStateAssessor(model, stats, spec)
@@ -67,7 +67,7 @@ def test_recorded_trial_streams_into_the_loaders_exact_tensors(tmp_path):
 def test_single_modality_model_gets_only_its_input(tmp_path):
     root = write_tiny_dataset(tmp_path / "gsa", objects=("appbox",), cases_per_label=1, n_visual=8, image_size=16)
     spec = WindowSpec(length=3)
-    model = _Capture(create_model("compact_c3d", modality="tactile", seq_len=3, image_size=16, width=4).eval())
+    model = _Capture(create_model("compact_c3d", modality="tactile", length=3, image_size=16, width=4).eval())
     recording = read_case(next(p for p in sorted((root / "appbox").iterdir()) if p.is_dir()))
     decisions = _stream_case(GraspStateAssessor(model, None, spec), recording)
     assert any(d is not None for d in decisions)

@@ -34,7 +34,7 @@ class _Constant(torch.nn.Module):
 
     def __init__(self, state: int):
         super().__init__()
-        self.state, self.cfg, self.calls = state, ModelConfig(image_size=16, seq_len=3), 0
+        self.state, self.cfg, self.calls = state, ModelConfig(image_size=16, length=3), 0
 
     def forward(self, visual, tactile):
         assert visual.shape == (1, 3, 3, 16, 16) and tactile.shape == (1, 3, 6, 4, 4)
@@ -136,7 +136,7 @@ def test_presets_and_bad_inputs():
         c.preset(spec, "gentle")
     with pytest.raises(ValueError, match="jpeg_quality"):
         ExperimentConfig(jpeg_quality=0)
-    with pytest.raises(ValueError, match="unknown ExperimentConfig field"):
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['sliding_force'\] of ExperimentConfig"):
         ExperimentConfig.from_dict({"sliding_force": 3})
     with pytest.raises(FileNotFoundError, match="not a training run folder"):
         load_run(Path("/nonexistent/run"))

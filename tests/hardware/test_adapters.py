@@ -138,7 +138,7 @@ def test_feed_drives_a_real_assessor():
     from graspstate.data.windows import WindowSpec
     from graspstate.models import create_model
 
-    model = create_model("compact_c3d", seq_len=2, image_size=16, width=2).eval()
+    model = create_model("compact_c3d", length=2, image_size=16, width=2).eval()
     assessor = GraspStateAssessor(model, None, WindowSpec(length=2))
     feed = XelaFeed(assessor, TactileEncoder(baseline_frames=1))
     t0, decisions = 1564556608.0, []

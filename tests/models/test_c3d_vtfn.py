@@ -74,16 +74,16 @@ def test_table_iv_sizes(image_size):
     assert model(visual, tactile).shape == (2, 3)
 
 
-@pytest.mark.parametrize("seq_len", sorted(TABLE_II))
-def test_table_ii_sizes(seq_len):
-    model = _meta(seq_len=seq_len)
-    assert round(count_parameters(model) / 1e6, 2) == TABLE_II[seq_len]
+@pytest.mark.parametrize("length", sorted(TABLE_II))
+def test_table_ii_sizes(length):
+    model = _meta(length=length)
+    assert round(count_parameters(model) / 1e6, 2) == TABLE_II[length]
     visual, tactile = model.example_inputs(2)
-    assert tactile.shape[2] == 2 * seq_len
+    assert tactile.shape[2] == 2 * length
     assert model(visual, tactile).shape == (2, 3)
     assert model.visual.feature_shape == (512, 1, 4, 4)
     # the reference's tactile branch: no conv8 below 8 frames, a 64-channel conv9 from 12
-    widths = {6: [8, 16], 8: [8, 16, 32], 10: [8, 16, 32]}.get(2 * seq_len, [8, 16, 32, 64])
+    widths = {6: [8, 16], 8: [8, 16, 32], 10: [8, 16, 32]}.get(2 * length, [8, 16, 32, 64])
     assert [c.out_channels for c in _convs(model.tactile.features)] == widths
     assert model.tactile.feature_shape == (widths[-1], 1, 1, 1)
     assert model.fc3.in_features == 4096 + widths[-1]
@@ -97,7 +97,7 @@ def test_size_variants_add_and_remove_blocks_like_the_reference():
     pools = [m for m in large.visual.features if isinstance(m, torch.nn.MaxPool3d)]
     assert [p.padding for p in pools][-2:] == [(0, 0, 0), (0, 1, 1)]
     assert len(_convs(_meta(image_size=512).visual.features)) == 12
-    with_fcs = _meta(seq_len=8, tactile_fc=True)  # the text's tactile FCs keep fc3 at 4096 + 32
+    with_fcs = _meta(length=8, tactile_fc=True)  # the text's tactile FCs keep fc3 at 4096 + 32
     assert with_fcs.fc3.in_features == 4096 + 32 and with_fcs.tactile.fc.fc0.in_features == 64
 
 
@@ -108,7 +108,7 @@ def test_table1_architecture_lets_fc1_follow_pool5(image_size):
     side = (side + 2 - 2) // 2 + 1  # pool1..pool4 halve; pool5: kernel 2, stride 2, padding 1
     assert model.visual.feature_shape == (512, 1, side, side)
     assert count_parameters(model) == TABLE_I_FUSION + (512 * side * side - 8192) * 4096
-    assert round(count_parameters(_meta(seq_len=8, architecture="table1")) / 1e6, 2) == 112.09
+    assert round(count_parameters(_meta(length=8, architecture="table1")) / 1e6, 2) == 112.09
 
 
 def test_fusion_dropout_is_its_own_option():

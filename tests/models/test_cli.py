@@ -26,7 +26,7 @@ def test_models_table_with_timing_and_skipped_families(capsys):
     assert "timing on cpu" in out
     row = next(line for line in out.splitlines() if line.startswith("compact_c3d")).split()
     assert float(row[-2]) > 0 and float(row[-1]) > 0  # latency (ms) and throughput measured
-    assert "skipped late_fusion: LateFusionConfig.modality: expected one of ['fusion']" in out
+    assert "skipped late_fusion: LateFusionConfig.modality: expected one of ['fusion'], got 'tactile'" in out
 
 
 def test_models_rejects_bad_options(capsys):
@@ -51,7 +51,7 @@ def test_export_errors(tmp_path, capsys):
     assert main(["export", "--checkpoint", str(tmp_path / "missing"), "--out", str(tmp_path / "x.onnx")]) == 2
     assert "checkpoint config not found" in capsys.readouterr().err
     checkpoint = save_model(create_model("compact_c3d", image_size=16), tmp_path / "ckpt")
-    assert main(["export", "--checkpoint", str(checkpoint), "--seq-len", "4", "--out", str(tmp_path / "x.onnx")]) == 2
+    assert main(["export", "--checkpoint", str(checkpoint), "--length", "4", "--out", str(tmp_path / "x.onnx")]) == 2
     assert "come from the checkpoint's config.json" in capsys.readouterr().err
     assert not (tmp_path / "x.onnx").exists()
 
@@ -62,5 +62,5 @@ def test_paper_sizes(capsys):
     assert rows["image_size=112"][1:] == ["78,530,371", "78.53", "78.53", "yes", "78.53"]
     assert rows["modality=tactile"][2:5] == ["0.01", "0.01", "yes"]
     assert rows["image_size=224"][2:] == ["92.69", "92.69", "yes", "179.19"]
-    assert rows["seq_len=8"][2:] == ["78.54", "78.54", "yes", "112.09"]
+    assert rows["length=8"][2:] == ["78.54", "78.54", "yes", "112.09"]
     assert len(rows) == 6 + 5 + 3 and all(row[4] == "yes" for row in rows.values())

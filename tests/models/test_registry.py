@@ -93,15 +93,15 @@ def test_single_modality_model_ignores_the_other_input():
     [
         ("nope", {}, r"unknown model 'nope'; expected one of \['c3d_vtfn'"),
         ("c3d_vtfn", {"image_szie": 112}, r"unknown option\(s\) \['image_szie'\]"),
-        ("c3d_vtfn", {"modality": "audio"}, r"modality: expected one of \['fusion', 'visual', 'tactile'\], received 'audio'"),
+        ("c3d_vtfn", {"modality": "audio"}, r"modality: expected one of fusion, visual, tactile, got 'audio'"),
         ("late_fusion", {"modality": "visual"}, r"modality: expected one of \['fusion'\]"),
-        ("c3d_vtfn", {"seq_len": 0}, r"seq_len: expected an integer >= 1, received 0"),
-        ("c3d_vtfn", {"image_size": 8}, r"image_size: expected an integer >= 16, received 8"),
+        ("c3d_vtfn", {"length": 0}, r"length: expected an integer >= 1, got 0"),
+        ("c3d_vtfn", {"image_size": 8}, r"image_size: expected an integer >= 16, got 8"),
         ("c3d_vtfn", {"dropout": 1.0}, r"dropout: expected a probability in \[0, 1\)"),
         ("compact_c3d", {"width": 0}, r"CompactC3DConfig.width: expected a positive integer, received 0"),
         ("compact_c3d", {"modality_dropout": 1.5}, r"modality_dropout: expected a probability in \[0, 1\], received 1.5"),
-        ("cnn_lstm", {"hidden_size": True}, r"CNNLSTMConfig.hidden_size: expected a positive integer, received True"),
-        ("cnn_lstm", {"dropout": "0.5"}, r"dropout: expected a probability in \[0, 1\), received .0.5."),
+        ("cnn_lstm", {"hidden_size": True}, r"CNNLSTMConfig.hidden_size: expected an integer, got True"),
+        ("cnn_lstm", {"dropout": "0.5"}, r"dropout: expected a number, got .0.5."),
     ],
 )
 def test_bad_configs_fail_clearly(name, options, message):
@@ -111,15 +111,15 @@ def test_bad_configs_fail_clearly(name, options, message):
 
 def test_yaml_configs(tmp_path):
     path = tmp_path / "model.yaml"
-    path.write_text("name: compact_c3d\nimage_size: 32\nseq_len: 4\nwidth: 8\n")
+    path.write_text("name: compact_c3d\nimage_size: 32\nlength: 4\nwidth: 8\n")
     model = create_model_from_yaml(path)
     assert model.config == {
-        "name": "compact_c3d", "modality": "fusion", "seq_len": 4, "image_size": 32, "num_classes": 3,
+        "name": "compact_c3d", "modality": "fusion", "length": 4, "image_size": 32, "num_classes": 3,
         "width": 8, "dropout": 0.2, "modality_dropout": 0.3,
     }
-    (tmp_path / "family.yaml").write_text("seq_len: 6\ndropout: 0.3\n")
-    assert C3DVTFNConfig.from_yaml(tmp_path / "family.yaml") == C3DVTFNConfig(seq_len=6, dropout=0.3)
-    (tmp_path / "bad.yaml").write_text("seq_len: 6\n")
+    (tmp_path / "family.yaml").write_text("length: 6\ndropout: 0.3\n")
+    assert C3DVTFNConfig.from_yaml(tmp_path / "family.yaml") == C3DVTFNConfig(length=6, dropout=0.3)
+    (tmp_path / "bad.yaml").write_text("length: 6\n")
     with pytest.raises(ValueError, match=r"bad.yaml: expected a mapping with a 'name' key"):
         create_model_from_yaml(tmp_path / "bad.yaml")
     (tmp_path / "typo.yaml").write_text("name: c3d_vtfn\nsequence: 6\n")

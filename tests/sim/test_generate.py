@@ -145,7 +145,7 @@ def test_options_are_validated():
         GenerateOptions(workers=0)
     with pytest.raises(ValueError, match="image_size"):
         GenerateOptions(image_size=4)
-    with pytest.raises(ValueError, match="executor must be one of"):
+    with pytest.raises(ValueError, match="executor: expected one of local, ray"):
         GenerateOptions(executor="dask")
     with pytest.raises(ValueError, match="only used with executor 'ray'"):
         GenerateOptions(address="10.0.0.1:6379")

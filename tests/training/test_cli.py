@@ -26,7 +26,7 @@ def test_unknown_key_is_one_line_on_stderr_with_exit_2(tmp_path, capsys):
     (tmp_path / "run.yaml").write_text("learning_rate: 1\n")
     code = main(["train", "--config", str(tmp_path / "run.yaml"), "--out", str(tmp_path / "run")])
     err = capsys.readouterr().err
-    assert code == 2 and "unknown key 'learning_rate'" in err and "valid keys:" in err
+    assert code == 2 and "unknown key(s) ['learning_rate']" in err and "valid keys:" in err
     assert "Traceback" not in err
 
 

@@ -52,13 +52,14 @@ def test_unknown_key_names_the_key_and_the_valid_ones(tmp_path):
 
 
 @pytest.mark.parametrize("field,value,expected", [
-    ("lr", 0, "lr: expected a positive number"),
+    ("lr", 0, "TrainConfig.lr: expected a number > 0"),
     ("batch_size", 0, "batch_size: expected an integer >= 1"),
     ("epochs", 1.5, "epochs: expected an integer"),
     ("device", "tpu", "device: expected one of auto, cpu, cuda"),
     ("data_fraction", 1.5, r"data_fraction: expected a number in \(0, 1\]"),
-    ("preset", "fast", "preset: unknown preset 'fast'"),
-    ("test_objects", "cesbon", "test_objects: expected a list"),
+    ("preset", "fast", "preset: expected one of paper, default, got 'fast'"),
+    ("test_objects", "cesbon", "test_objects: expected a list of strings"),
+    ("lr", float("inf"), "lr: expected a finite number"),
     ("amp", "yes", "amp: expected true or false"),
     ("augment", "on", "augment: expected a mapping"),
     ("start_offset", -1, "start_offset: expected an integer >= 0 or a mapping"),

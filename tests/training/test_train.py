@@ -36,7 +36,7 @@ def test_train_writes_a_complete_run_folder(tiny_config, tmp_path):
     saved = json.loads((out / "result.json").read_text())
     assert saved["test"]["f1"] == pytest.approx(result.test.f1) and saved["world_size"] == 1
     model = load_model(out / "best")
-    assert model.config["seq_len"] == 5 and model.config["image_size"] == 16 and model.config["width"] == 4
+    assert model.config["length"] == 5 and model.config["image_size"] == 16 and model.config["width"] == 4
     assert not [p for p in out.rglob(".*")], "temporary files left behind"
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 

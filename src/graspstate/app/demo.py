@@ -22,13 +22,12 @@ import hashlib
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from graspstate.app.report import write_report
+from graspstate.config import Config, ConfigError, option
 from graspstate.control.experiments import DEFAULT_CONTROLLERS, STARTS, ExperimentConfig, run_batch
 from graspstate.control.policies import list_controllers
 from graspstate.domain import MODALITIES
@@ -41,109 +40,70 @@ from graspstate.training.checkpoints import atomic_write_text
 from graspstate.training.config import TrainConfig
 from graspstate.training.evaluate import evaluate_run
 # TrialConfig settings of the demo's simulated trials (``DemoConfig.trial`` overrides them): random
-# checker colours on every trial and +-10 % depth/height, so the visual model cannot tell the 13
-# training objects apart by their look and has to read squeeze and slip (held-out visual-only F1
-# 42-68 % -> 51-55 % on seeds 0-2; fusion above both single modalities on 4 of seeds 0-4; docs/control.md)
+# checker colours on every trial and +-10 % depth/height, so the visual model cannot tell the
+# training objects apart by their look and has to read squeeze and slip (docs/control.md, "Why
+# these defaults", has the measurements).
 DEMO_TRIAL = {"random_colours": 1.0, "size_jitter": 0.1}
 DATA_STAMP = "demo_data.json"
 
 
 @dataclass(frozen=True)
-class DemoConfig:
-    """Scale of the main job. ``train_objects`` objects (besides the held-out ones) are simulated."""
+class DemoConfig(Config):
+    """Scale of the main job. ``train_objects`` objects (besides the held-out ones) are simulated.
 
-    out: str = "runs/demo"
-    data_cache: str | None = None  # default: <out>/data
+    Why the defaults are what they are (with the figures that chose them): docs/control.md.
+    """
+
+    out: str = option("runs/demo", "output folder: data, runs, control, report")
+    data_cache: str | None = option(None, "folder of the simulated datasets (default: <out>/data)")
     # data
-    held_out: tuple[str, ...] | None = None  # None: the catalogue's default held-out objects
-    # catalogue objects (in order) used for training + validation: all 13 besides the held-out ones;
-    # with 7 (boxes and cylinders only) the visual model did not generalise to the unseen objects
-    train_objects: int = 13
-    val_objects: int = 2
-    trials_per_object: int = 24
-    image_size: int = 48
-    workers: int = 2
-    trial: dict[str, float] = field(default_factory=dict)  # sim.trial.TrialConfig fields over DEMO_TRIAL
+    held_out: tuple[str, ...] | None = option(None, "held-out test objects (default: the catalogue's three)")
+    train_objects: int = option(13, "catalogue objects (in order) used for training + validation", min=1)
+    val_objects: int = option(2, "of those, objects drawn for validation", min=0)
+    trials_per_object: int = option(24, "simulated trials per object", min=3)
+    image_size: int = option(48, "camera frame side in pixels: as rendered, and as the models' input", min=1)
+    workers: int = option(2, "simulation worker processes", min=1)
+    trial: dict[str, Any] = option(default_factory=dict, help="sim.trial.TrialConfig fields over the demo's own")
     # training
-    model: str = "compact_c3d"
-    model_width: int = 8
-    # further model options (``model_config`` of the run); a stronger modality dropout than the
-    # compact model's 0.3 made the fused model beat both single modalities on unseen objects
-    model_options: dict[str, Any] = field(default_factory=lambda: {"modality_dropout": 0.4})
-    modalities: tuple[str, ...] = MODALITIES
-    epochs: int = 6
-    patience: int = 3
-    batch_size: int = 32
-    lr: float = 1e-3
-    data_fraction: float = 0.5  # windows overlap (step 1): half of them per epoch loses little
-    # visual frames skipped at the start of every case (training and evaluation). None: the first
-    # camera frame of the lift. Before the lift nothing can slip, so those windows of a "sliding"
-    # case look like any other grasp; training on them taught the visual branch noise (held-out F1
-    # of fusion / visual / tactile 82 / 39 / 74 with 0 vs 90 / 58 / 82 from the lift, seed 0)
-    start_offset: int | None = None
-    # training-time visual jitter (TrainConfig.augment: VisualAugment fields, true = its defaults,
-    # false = off); without it the visual model keys on the training objects' colours
-    augment: bool | dict[str, float] = True
+    model: str = option("compact_c3d", "registered model trained in every modality")
+    model_width: int = option(8, "the model's width option", min=1)
+    model_options: dict[str, Any] = option(default_factory=lambda: {"modality_dropout": 0.4},
+                                           help="further model options (the runs' model_config)")
+    modalities: tuple[str, ...] = option(MODALITIES, "modality variants trained", choices=MODALITIES)
+    epochs: int = option(6, "training epochs per variant", min=1)
+    patience: int = option(3, "early-stopping patience (epochs)", min=0)
+    batch_size: int = option(32, "windows per batch", min=1)
+    lr: float = option(1e-3, "learning rate", gt=0)
+    data_fraction: float = option(0.5, "fraction of each split's windows used per run", gt=0, max=1)
+    start_offset: int | None = option(
+        None, "visual frames skipped at the start of every case (default: up to the first frame of the lift)", min=0)
+    augment: bool | dict[str, float] = option(
+        True, "training-time visual jitter (TrainConfig.augment: VisualAugment fields, true: its defaults, false: off)")
     # closed loop
-    closed_loop_model: str = "best-val"  # a modality, or the variant with the best validation F1
-    controllers: tuple[str, ...] = DEFAULT_CONTROLLERS
-    starts: tuple[str, ...] = STARTS
-    control: dict[str, Any] = field(default_factory=dict)  # ExperimentConfig overrides
-    seed: int = 0
-    progress: bool = True
+    closed_loop_model: str = option("best-val", "modality in the closed loop, or best-val: the best validation F1")
+    controllers: tuple[str, ...] = option(DEFAULT_CONTROLLERS, "controllers run against 'hold'",
+                                          choices=tuple(list_controllers()))
+    starts: tuple[str, ...] = option(STARTS, "closed-loop starting presets", choices=STARTS)
+    control: dict[str, Any] = option(default_factory=dict, help="control.experiments.ExperimentConfig overrides")
+    seed: int = option(0, "seed of data, split, training and closed loop", min=0)
+    progress: bool = option(True, "progress bars")
 
-    def __post_init__(self) -> None:
-        for name in ("train_objects", "trials_per_object", "image_size", "workers", "model_width", "epochs", "batch_size"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"DemoConfig.{name}: expected an integer >= 1, got {value!r}")
-        if not isinstance(self.val_objects, int) or not 0 <= self.val_objects < self.train_objects:
-            raise ValueError(f"DemoConfig.val_objects must be 0..train_objects-1 ({self.train_objects - 1}), got {self.val_objects!r}")
-        if self.trials_per_object < 3:
-            raise ValueError(f"DemoConfig.trials_per_object must be >= 3 (one per label), got {self.trials_per_object}")
-        for name, values, allowed in (("modalities", self.modalities, MODALITIES), ("starts", self.starts, STARTS),
-                                      ("controllers", self.controllers, tuple(list_controllers()))):
-            object.__setattr__(self, name, tuple(values))
-            bad = [v for v in values if v not in allowed]
-            if bad or not values:
-                raise ValueError(f"DemoConfig.{name}: {bad or 'empty'}; expected a non-empty subset of {list(allowed)}")
+    def validate(self) -> None:
+        if self.val_objects >= self.train_objects:
+            raise ConfigError(f"DemoConfig.val_objects must be 0..train_objects-1 ({self.train_objects - 1}), "
+                              f"got {self.val_objects!r}")
+        for name in ("modalities", "starts", "controllers"):
+            if not getattr(self, name):
+                raise ConfigError(f"DemoConfig.{name}: empty; expected at least one")
         if self.closed_loop_model != "best-val" and self.closed_loop_model not in self.modalities:
-            raise ValueError(f"DemoConfig.closed_loop_model must be 'best-val' or one of the trained modalities "
-                             f"{list(self.modalities)}, got {self.closed_loop_model!r}")
-        if not isinstance(self.model_options, dict) or {"width", "modality"} & set(self.model_options):
-            raise ValueError("DemoConfig.model_options: expected a mapping of model options other than width and "
-                             f"modality (set model_width / modalities), got {self.model_options!r}")
-        if self.held_out is not None:
-            object.__setattr__(self, "held_out", tuple(self.held_out))
-        if not (isinstance(self.lr, (int, float)) and self.lr > 0):
-            raise ValueError(f"DemoConfig.lr must be > 0, got {self.lr!r}")
-        if self.start_offset is not None and (isinstance(self.start_offset, bool) or not isinstance(self.start_offset, int)
-                                              or self.start_offset < 0):
-            raise ValueError(f"DemoConfig.start_offset must be an integer >= 0 or None, got {self.start_offset!r}")
-        if not 0 < self.data_fraction <= 1:
-            raise ValueError(f"DemoConfig.data_fraction must be in (0, 1], got {self.data_fraction!r}")
+            raise ConfigError(f"DemoConfig.closed_loop_model must be 'best-val' or one of the trained modalities "
+                              f"{list(self.modalities)}, got {self.closed_loop_model!r}")
+        if {"width", "modality"} & set(self.model_options):
+            raise ConfigError("DemoConfig.model_options: expected a mapping of model options other than width and "
+                              f"modality (set model_width / modalities), got {self.model_options!r}")
         self.trial_config()  # unknown or bad trial / control / augment settings fail here, before any work
         TrainConfig(augment=self.augment)
         self.experiment_config()
-
-    @classmethod
-    def from_dict(cls, values: dict[str, Any], source: str = "demo config") -> "DemoConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ValueError(f"{source}: unknown key(s) {unknown}; valid keys: {sorted(known)}")
-        return cls(**values)
-
-    @classmethod
-    def from_yaml(cls, path: str | Path, **overrides: Any) -> "DemoConfig":
-        path = Path(path)
-        try:
-            values = yaml.safe_load(path.read_text()) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise ValueError(f"{path}: cannot read the demo config ({exc})") from exc
-        if not isinstance(values, dict):
-            raise ValueError(f"{path}: expected a mapping of DemoConfig keys, got {type(values).__name__}")
-        return cls.from_dict({**values, **overrides}, source=str(path))
 
     def trial_config(self) -> TrialConfig:
         known = {f.name for f in fields(TrialConfig)}
@@ -160,7 +120,8 @@ class DemoConfig:
         return math.ceil(trial.lift_start_s * trial.camera_hz - 1e-9)
 
     def experiment_config(self) -> ExperimentConfig:
-        return ExperimentConfig.from_dict({"seed": self.seed, "camera_size": self.image_size, **self.control})
+        return ExperimentConfig.from_dict({"seed": self.seed, "camera_size": self.image_size, **self.control},
+                                          source="DemoConfig.control")
 
     def data_key(self, objects: list[str], held_out: list[str]) -> dict[str, Any]:
         """Everything that decides the simulated dataset (its cache key)."""

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from graspstate.config import Config, option
 from graspstate.data.dataset import to_tensor
 from graspstate.data.normalize import ChannelStats
 from graspstate.data.sources import channel_first, resize_frame
@@ -45,27 +46,17 @@ from graspstate.domain import CAMERA_HZ, LABELS, TACTILE_HZ, TAXEL_GRID
 
 
 @dataclass(frozen=True)
-class AssessorConfig:
+class AssessorConfig(Config):
     """Stream expectations and the policy for dropped camera frames (see the module docstring)."""
 
-    time_units_per_second: float = 1000.0
-    visual_hz: float = CAMERA_HZ
-    tactile_hz: float = TACTILE_HZ
-    gap_factor: float = 1.8
-    stall_periods: float = 4.0
-    on_visual_gap: str = "restart"
-    max_tactile_frames: int = 512
-
-    def __post_init__(self) -> None:
-        for name in ("time_units_per_second", "visual_hz", "tactile_hz", "stall_periods"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"AssessorConfig.{name} must be > 0, got {getattr(self, name)}")
-        if not self.gap_factor > 1:
-            raise ValueError(f"AssessorConfig.gap_factor must be > 1 (in camera periods), got {self.gap_factor}")
-        if self.on_visual_gap not in ("restart", "accept"):
-            raise ValueError(f"AssessorConfig.on_visual_gap must be 'restart' or 'accept', got {self.on_visual_gap!r}")
-        if self.max_tactile_frames < 1:
-            raise ValueError(f"AssessorConfig.max_tactile_frames must be >= 1, got {self.max_tactile_frames}")
+    time_units_per_second: float = option(1000.0, "time-stamp units per second (1000: epoch ms)", gt=0)
+    visual_hz: float = option(CAMERA_HZ, "expected camera rate", gt=0)
+    tactile_hz: float = option(TACTILE_HZ, "expected tactile rate", gt=0)
+    gap_factor: float = option(1.8, "a camera gap longer than this many periods is a dropped frame", gt=1)
+    stall_periods: float = option(4.0, "tactile silence, in tactile periods, that marks the pad stalled", gt=0)
+    on_visual_gap: str = option("restart", "after a dropped camera frame: restart the window or accept it",
+                                choices=("restart", "accept"))
+    max_tactile_frames: int = option(512, "tactile frames kept in the buffer", min=1)
 
     @property
     def visual_period(self) -> float:
@@ -150,8 +141,8 @@ class GraspStateAssessor:
             if cfg is None:
                 raise ValueError("image_size is required for a model without .cfg.image_size")
             image_size = cfg.image_size
-        if cfg is not None and getattr(cfg, "seq_len", spec.length) != spec.length:
-            raise ValueError(f"model expects windows of {cfg.seq_len} frames but the WindowSpec has length {spec.length}")
+        if cfg is not None and getattr(cfg, "length", spec.length) != spec.length:
+            raise ValueError(f"model expects windows of {cfg.length} frames but the WindowSpec has length {spec.length}")
         self.model = model.eval()
         self.preprocess = WindowPreprocess(stats, image_size)
         self._uses = (getattr(cfg, "uses_visual", True), getattr(cfg, "uses_tactile", True))

@@ -38,6 +38,7 @@ from PIL import Image
 from tqdm import tqdm
 
 from graspstate.control.assessor import AssessorConfig, GraspStateAssessor
+from graspstate.config import Config, option
 from graspstate.control.policies import Controller, create_controller
 from graspstate.data.layout import write_image
 from graspstate.domain import LABELS, GripperLimits
@@ -52,45 +53,23 @@ LIFT_PHASES = (2, 3)  # sim.trial.PHASES: approach, close, lift, hold
 
 
 @dataclass(frozen=True)
-class ExperimentConfig:
-    """Presets, rendering and seeds of the closed-loop trials (loadable from YAML via ``from_dict``)."""
+class ExperimentConfig(Config):
+    """Presets, rendering and seeds of the closed-loop trials (``graspstate control --config``)."""
 
-    sliding_force_n: float = 5.0
-    sliding_width_margin_mm: float = 2.0  # width target this much wider than the object
-    excessive_force_n: float = 32.0
-    excessive_squeeze_limits: float = 2.0  # width target this many damage limits inside the object
-    camera_size: int | None = None  # render size; None = the model's image size
-    jpeg_quality: int | None = 95  # None: feed raw frames (no JPEG round trip)
-    force_quantum_n: float | None = None  # 2.0 = the older RG2's force steps
-    threads: int | None = 1  # torch threads while the loop runs (one window per tick); None: leave as is
-    # act on the assessor only once the lift has begun (the paper adjusts while lifting, and the
-    # demo's models are trained on windows from the lift: before it they extrapolate), or from its
-    # first window (true). Demo, seed 0: success from the crushing start 67 % with every controller
-    # with the gate, 33-67 % without; from the sliding start 100 % either way
-    adjust_before_lift: bool = False
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        for name in ("sliding_force_n", "excessive_force_n", "excessive_squeeze_limits"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"ExperimentConfig.{name} must be > 0, got {getattr(self, name)}")
-        if self.camera_size is not None and self.camera_size < 8:
-            raise ValueError(f"ExperimentConfig.camera_size must be >= 8 or None, got {self.camera_size}")
-        if self.jpeg_quality is not None and not 1 <= self.jpeg_quality <= 100:
-            raise ValueError(f"ExperimentConfig.jpeg_quality must be 1-100 or None, got {self.jpeg_quality}")
-        GripperLimits(force_quantum_n=self.force_quantum_n)  # validates the quantum
-        if not isinstance(self.adjust_before_lift, bool):
-            raise ValueError(f"ExperimentConfig.adjust_before_lift must be true or false, got {self.adjust_before_lift!r}")
-        if self.threads is not None and self.threads < 1:
-            raise ValueError(f"ExperimentConfig.threads must be >= 1 or None, got {self.threads}")
-
-    @classmethod
-    def from_dict(cls, values: dict) -> "ExperimentConfig":
-        known = set(cls.__dataclass_fields__)
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ValueError(f"unknown ExperimentConfig field(s) {unknown}; expected a subset of {sorted(known)}")
-        return cls(**values)
+    sliding_force_n: float = option(5.0, "force of the sliding start (N)", gt=0)
+    sliding_width_margin_mm: float = option(2.0, "width target of the sliding start: this much wider than the object (mm)")
+    excessive_force_n: float = option(32.0, "force of the excessive start (N)", gt=0)
+    excessive_squeeze_limits: float = option(
+        2.0, "width target of the excessive start: this many damage limits inside the object", gt=0)
+    camera_size: int | None = option(None, "camera frame side as rendered, in pixels (default: the model's input size)",
+                                     min=8)
+    jpeg_quality: int | None = option(95, "JPEG round trip of live frames, as the dataset stores them (null: raw)",
+                                      min=1, max=100)
+    force_quantum_n: float | None = option(None, "quantise force commands to this step (2 = the older RG2)", gt=0)
+    threads: int | None = option(1, "torch threads while the loop runs (null: leave as is)", min=1)
+    adjust_before_lift: bool = option(
+        False, "act on the assessor from its first window, not only once the lift has begun (docs/control.md)")
+    seed: int = option(0, "seed of the simulated trials", min=0)
 
     def preset(self, spec, start: str) -> tuple[float, float]:
         """(width mm, force N) of a ``sliding`` or ``excessive`` start on object ``spec``."""
@@ -338,12 +317,13 @@ def compare_on_object(run: Run, spec, start: str, controllers: Sequence[str], ou
 
 
 def run_control(run: Path | str, object_name: str, start: str, controller: str = "adaptive",
-                out: Path | str | None = None, config: ExperimentConfig = ExperimentConfig(), view=None) -> dict:
+                out: Path | str | None = None, config: ExperimentConfig = ExperimentConfig(),
+                trial_config: TrialConfig | None = None, view=None) -> dict:
     """``graspstate control --object``: one object and start, with and without adjustment."""
     loaded = load_run(run)
     spec = load_catalogue().get(object_name)
     out = Path(out) if out is not None else loaded.path / "control"
-    traces = compare_on_object(loaded, spec, start, [controller], out, config, view=view)
+    traces = compare_on_object(loaded, spec, start, [controller], out, config, trial_config, view=view)
     return {"png": str(out / f"{spec.name}_{start}.png"), "json": str(out / f"{spec.name}_{start}.json"),
             "scores": [t.scores() for t in traces]}
 

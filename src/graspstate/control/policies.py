@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any, Callable
 
+from graspstate.config import Config, ConfigError, option
 from graspstate.domain import APPROPRIATE, EXCESSIVE, LABELS, SLIDING, GraspState, GripperCommand, GripperLimits
 
 
@@ -71,18 +72,18 @@ class Controller:
 
 
 @dataclass(frozen=True)
-class RuleConfig:
+class RuleConfig(Config):
     """Fixed (width mm, force N) steps per state; defaults are the paper's rule as printed."""
 
-    sliding: tuple[float, float] = (-1.0, 1.0)
-    appropriate: tuple[float, float] = (0.0, 0.0)
-    excessive: tuple[float, float] = (1.0, 1.0)
+    sliding: tuple[float, float] = option((-1.0, 1.0), "(width mm, force N) step on a sliding grasp")
+    appropriate: tuple[float, float] = option((0.0, 0.0), "(width mm, force N) step on an appropriate grasp")
+    excessive: tuple[float, float] = option((1.0, 1.0), "(width mm, force N) step on an excessive grasp")
 
-    def __post_init__(self) -> None:
+    def validate(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if len(value) != 2 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in value):
-                raise ValueError(f"RuleConfig.{f.name} must be a finite (width_mm, force_n) pair, got {value!r}")
+            if len(value) != 2:
+                raise ConfigError(f"RuleConfig.{f.name} must be a finite (width_mm, force_n) pair, got {value!r}")
             object.__setattr__(self, f.name, (float(value[0]), float(value[1])))
 
 
@@ -108,7 +109,7 @@ class HoldController(Controller):
 
 
 @dataclass(frozen=True)
-class AdaptiveConfig:
+class AdaptiveConfig(Config):
     """The finer controller's knobs.
 
     ``width_step_mm`` / ``force_step_n``: initial step magnitudes. Each flip between sliding and
@@ -118,21 +119,12 @@ class AdaptiveConfig:
     misclassified windows). Excessive opens the gripper and lowers force (the corrected rule).
     """
 
-    width_step_mm: float = 2.0
-    force_step_n: float = 2.0
-    shrink: float = 0.5
-    min_width_step_mm: float = 0.25
-    min_force_step_n: float = 0.5
-    confirm_ticks: int = 2
-
-    def __post_init__(self) -> None:
-        for name in ("width_step_mm", "force_step_n", "min_width_step_mm", "min_force_step_n"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"AdaptiveConfig.{name} must be > 0, got {getattr(self, name)}")
-        if not 0 < self.shrink <= 1:
-            raise ValueError(f"AdaptiveConfig.shrink must be in (0, 1], got {self.shrink}")
-        if self.confirm_ticks < 1:
-            raise ValueError(f"AdaptiveConfig.confirm_ticks must be >= 1, got {self.confirm_ticks}")
+    width_step_mm: float = option(2.0, "initial width step (mm)", gt=0)
+    force_step_n: float = option(2.0, "initial force step (N)", gt=0)
+    shrink: float = option(0.5, "step factor on each sliding/excessive flip", gt=0, max=1)
+    min_width_step_mm: float = option(0.25, "smallest width step (mm)", gt=0)
+    min_force_step_n: float = option(0.5, "smallest force step (N)", gt=0)
+    confirm_ticks: int = option(2, "consecutive ticks a state must be assessed before acting", min=1)
 
 
 class AdaptiveController(Controller):

@@ -7,47 +7,41 @@ that each family only writes its branches.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, ClassVar, Sequence
 
 import torch
-import yaml
 from torch import nn
 
+from graspstate.config import Config, ConfigError, option
 from graspstate.domain import INPUT_CHANNELS, MODALITIES, TACTILE_PER_VISUAL, TAXEL_GRID
 
 
 @dataclass
-class ModelConfig:
+class ModelConfig(Config):
     """Options every model family accepts; families subclass it to add their own.
 
-    ``modality`` picks the inputs used, ``seq_len`` is the number of visual frames ``m`` (the
-    tactile window has ``2m``), ``image_size`` the square visual frame side.
+    ``modality`` picks the inputs used, ``length`` is the number of visual frames ``m`` (the
+    tactile window has ``2m``), ``image_size`` the side of the square model input.
     """
 
-    modality: str = "fusion"
-    seq_len: int = 5
-    image_size: int = 112
-    num_classes: int = 3
+    modality: str = option("fusion", "inputs used: fusion (both), visual or tactile", choices=MODALITIES)
+    length: int = option(5, "visual frames per window m; the tactile window has 2m", min=1)
+    image_size: int = option(112, "side of the square visual input, in pixels", min=1)
+    num_classes: int = option(3, "output classes", min=2)
 
-    # Families narrow these; checked in __post_init__ so a bad config fails before any allocation.
+    # Families narrow these; checked on construction so a bad config fails before any allocation.
     supported_modalities: ClassVar[tuple[str, ...]] = MODALITIES
     min_image_size: ClassVar[int] = 1
+    key_noun: ClassVar[str] = "option"
 
-    def __post_init__(self) -> None:
+    def validate(self) -> None:
         if self.modality not in self.supported_modalities:
-            raise ValueError(
-                f"{type(self).__name__}.modality: expected one of {list(self.supported_modalities)}, "
-                f"received {self.modality!r}"
-            )
-        for field, minimum in (("seq_len", 1), ("image_size", self.min_image_size), ("num_classes", 2)):
-            value = getattr(self, field)
-            if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-                raise ValueError(
-                    f"{type(self).__name__}.{field}: expected an integer >= {minimum}, received {value!r}"
-                )
+            raise ConfigError(f"{type(self).__name__}.modality: expected one of {list(self.supported_modalities)}, "
+                              f"got {self.modality!r}")
+        if self.image_size < self.min_image_size:
+            raise ConfigError(f"{type(self).__name__}.image_size: expected an integer >= {self.min_image_size}, "
+                              f"got {self.image_size!r}")
 
     @property
     def uses_visual(self) -> bool:
@@ -59,29 +53,7 @@ class ModelConfig:
 
     @property
     def tactile_len(self) -> int:
-        return TACTILE_PER_VISUAL * self.seq_len
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, values: dict[str, Any], source: str = "config") -> "ModelConfig":
-        """Build from a mapping, naming any key the family does not know (typos fail loudly)."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ValueError(
-                f"{source}: unknown option(s) {unknown} for {cls.__name__}; expected a subset of {sorted(known)}"
-            )
-        return cls(**values)
-
-    @classmethod
-    def from_yaml(cls, path: str | Path) -> "ModelConfig":
-        path = Path(path)
-        values = yaml.safe_load(path.read_text()) or {}
-        if not isinstance(values, dict):
-            raise ValueError(f"{path}: expected a mapping of model options, received {type(values).__name__}")
-        return cls.from_dict(values, source=str(path))
+        return TACTILE_PER_VISUAL * self.length
 
 
 def _shape_text(shape: Sequence[int | str]) -> str:
@@ -108,7 +80,7 @@ class GraspStateModel(nn.Module):
     def visual_shape(self) -> tuple[int, int, int, int]:
         """Per-sample visual shape (channels, frames, height, width)."""
         size = self.cfg.image_size
-        return (INPUT_CHANNELS, self.cfg.seq_len, size, size)
+        return (INPUT_CHANNELS, self.cfg.length, size, size)
 
     def tactile_shape(self) -> tuple[int, int, int, int]:
         """Per-sample tactile shape (axes, frames, rows, columns)."""

@@ -126,9 +126,9 @@ def _table1_visual_stack(stack: Conv3dStack) -> None:
 class VisualC3D(nn.Module):
     """The visual branch: 3x3x3 conv blocks and pools, fc1, fc2 -> 4096-d feature."""
 
-    def __init__(self, seq_len: int, image_size: int, dropout: float, architecture: str = "paper") -> None:
+    def __init__(self, length: int, image_size: int, dropout: float, architecture: str = "paper") -> None:
         super().__init__()
-        stack = Conv3dStack((INPUT_CHANNELS, seq_len, image_size, image_size), source="C3D-VTFN visual branch")
+        stack = Conv3dStack((INPUT_CHANNELS, length, image_size, image_size), source="C3D-VTFN visual branch")
         (_paper_visual_stack if architecture == "paper" else _table1_visual_stack)(stack)
         self.feature_shape = stack.shape  # (512, T', H', W'): 512 x 1 x 4 x 4 at the default
         self.features = stack.build()
@@ -172,7 +172,7 @@ class C3DVTFN(GraspStateModel):
     def __init__(self, cfg: C3DVTFNConfig) -> None:
         super().__init__(cfg)
         arch = cfg.architecture
-        self.visual = VisualC3D(cfg.seq_len, cfg.image_size, cfg.dropout, arch) if cfg.uses_visual else None
+        self.visual = VisualC3D(cfg.length, cfg.image_size, cfg.dropout, arch) if cfg.uses_visual else None
         self.tactile = TactileC3D(cfg.tactile_len, arch, cfg.tactile_fc) if cfg.uses_tactile else None
         fused = (VISUAL_FEATURES if self.visual else 0) + (self.tactile.out_features if self.tactile else 0)
         self.fc3 = nn.Linear(fused, HIDDEN)

@@ -78,6 +78,8 @@ def read_config(directory: str | Path) -> dict[str, Any]:
     if not isinstance(config, dict) or not isinstance(config.get("name"), str):
         raise ValueError(f"{path}: 'model' must be a mapping with a 'name' key and the model's options")
     model_class(config["name"])  # unknown names fail here, naming the registered ones
+    if "seq_len" in config and "length" not in config:  # written before the window length had one name
+        config["length"] = config.pop("seq_len")
     return document
 
 

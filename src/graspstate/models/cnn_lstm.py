@@ -105,7 +105,7 @@ class CNNLSTM(GraspStateModel):
             steps.append(_per_frame(self.visual, visual))  # [N, m, 256]
         if self.tactile is not None:
             per_frame = _per_frame(self.tactile, tactile)  # [N, 2m, 64]
-            steps.append(per_frame.reshape(per_frame.shape[0], self.cfg.seq_len, -1))  # pairs -> [N, m, 128]
+            steps.append(per_frame.reshape(per_frame.shape[0], self.cfg.length, -1))  # pairs -> [N, m, 128]
         sequence = steps[0] if len(steps) == 1 else torch.cat(steps, dim=2)
         _, (hidden, _) = self.lstm(sequence)
         return self.classifier(self.dropout(hidden[-1]))

@@ -45,7 +45,7 @@ def model_class(name: str) -> type[GraspStateModel]:
         raise ValueError(f"unknown model {name!r}; expected one of {sorted(_REGISTRY)}") from None
 
 
-def build_config(name: str, source: str = "config", **options: Any) -> ModelConfig:
+def build_config(name: str, source: str | None = None, **options: Any) -> ModelConfig:
     """Validate ``options`` against the family's config dataclass without building the model."""
     return model_class(name).config_class.from_dict(options, source=source)
 

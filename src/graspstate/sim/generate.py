@@ -33,6 +33,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from graspstate.cluster import EXECUTORS, ray_map
+from graspstate.config import Config, ConfigError, option
 from graspstate.data.layout import CaseName, format_width, write_case
 from graspstate.domain import APPROPRIATE, EXCESSIVE, SLIDING
 from graspstate.sim.objects import Catalogue, ObjectSpec, load_catalogue
@@ -202,31 +204,22 @@ def existing_case(root: Path, plan: PlannedTrial) -> Path | None:
 # ------------------------------------------------------------------ running
 
 @dataclass(frozen=True)
-class GenerateOptions:
+class GenerateOptions(Config):
     """What ``simulate`` makes; validated so a bad CLI value fails before any work starts."""
 
-    trials_per_object: int = 60
-    seed: int = 0
-    workers: int = 1
-    image_size: int = 112
-    held_out: tuple[str, ...] | None = None  # None: the catalogue's default split
-    progress: bool = True
-    executor: str = "local"  # "local": this machine's processes; "ray": a Ray cluster's workers
-    address: str | None = None  # the Ray cluster's address (None: a local one with ``workers`` CPUs)
+    trials_per_object: int = option(60, "trials simulated per object (labels balanced by the planner)", min=1)
+    seed: int = option(0, "seed of the trial plan and of every trial", min=0)
+    workers: int = option(1, "parallel worker processes", min=1)
+    image_size: int = option(112, "wrist-camera frame side in pixels (square), as rendered and stored", min=8, max=1024)
+    held_out: tuple[str, ...] | None = option(None, "objects kept out of training (default: the catalogue's three)",
+                                              nargs="*")
+    progress: bool = option(True, "progress bars", cli=False)
+    executor: str = option("local", "local: this machine's processes; ray: a Ray cluster's workers", choices=EXECUTORS)
+    address: str | None = option(None, "the Ray cluster's address (default: a local one with workers CPUs)")
 
-    def __post_init__(self) -> None:
-        from graspstate.cluster import EXECUTORS
-
-        if self.executor not in EXECUTORS:
-            raise ValueError(f"executor must be one of {list(EXECUTORS)}, got {self.executor!r}")
+    def validate(self) -> None:
         if self.address is not None and self.executor != "ray":
-            raise ValueError(f"address {self.address!r} is only used with executor 'ray'")
-        if self.trials_per_object < 1:
-            raise ValueError(f"trials_per_object must be >= 1, got {self.trials_per_object}")
-        if self.workers < 1:
-            raise ValueError(f"workers must be >= 1, got {self.workers}")
-        if not 8 <= self.image_size <= 1024:
-            raise ValueError(f"image_size must be 8-1024, got {self.image_size}")
+            raise ConfigError(f"address {self.address!r} is only used with executor 'ray'")
 
 
 def _trial_job(job: tuple[Path, ObjectSpec, PlannedTrial, int, TrialConfig]) -> dict:
@@ -285,8 +278,6 @@ def _pool_map(fn, jobs: list, workers: int, desc: str, progress: bool, opts: Gen
     bar = tqdm(total=len(jobs), desc=desc, disable=not progress, unit="trial")
     try:
         if opts is not None and opts.executor == "ray":
-            from graspstate.cluster import ray_map
-
             for result in ray_map(fn, jobs, address=opts.address, local_cpus=workers):
                 yield result
                 bar.update()

@@ -28,12 +28,11 @@ from graspstate.training.loop import DatasetError, RunData, dataset_labels
 
 def model_options(config: TrainConfig) -> dict[str, Any]:
     """``create_model`` options: ``model_config`` plus the window length and image size of the run."""
-    implied = {"seq_len": config.length, "image_size": config.image_size}
+    implied = {"length": config.length, "image_size": config.image_size}
     for key, value in implied.items():
         if key in config.model_config and config.model_config[key] != value:
-            source = "length" if key == "seq_len" else key
-            raise ConfigError(f"model_config.{key}={config.model_config[key]!r} contradicts {source}={value!r}; "
-                              f"set {source} only (the model follows the data)")
+            raise ConfigError(f"model_config.{key}={config.model_config[key]!r} contradicts {key}={value!r}; "
+                              f"set {key} only (the model follows the data)")
     options = {**config.model_config, **implied}
     options.pop("name", None)
     return options

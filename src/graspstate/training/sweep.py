@@ -23,6 +23,7 @@ from typing import Any, Callable
 import numpy as np
 
 from graspstate.cluster import EXECUTORS, ray_map
+from graspstate.config import Config, option
 from graspstate.domain import PAPER_SIZES_M
 from graspstate.models.profile import count_parameters_of
 from graspstate.runs import CONFIG_FILE, RESULT_FILE
@@ -54,7 +55,7 @@ TABLES: dict[str, TableSpec] = {
         "precision": (75.78, 95.21, 99.97, 99.80, 90.27, 90.13),
         "recall": (67.27, 95.49, 99.98, 99.74, 88.81, 79.91),
         "f1": (67.42, 95.08, 99.98, 99.77, 88.79, 79.83),
-        "size": _paper_sizes("seq_len", (3, 4, 5, 6, 7, 8))}),
+        "size": _paper_sizes("length", (3, 4, 5, 6, 7, 8))}),
     "interval": TableSpec("interval", "Table III: frame interval", "interval", (1, 2, 3), 1, {
         "precision": (99.97, 98.03, 85.62), "recall": (99.98, 98.50, 85.50),
         "f1": (99.98, 98.23, 83.80), "size": _paper_sizes("interval", (1, 2, 3))}),
@@ -69,21 +70,13 @@ ROWS = (("Precision", "precision"), ("Recall", "recall"), ("F1", "f1"), ("Size",
 
 
 @dataclass(frozen=True)
-class SweepScale:
+class SweepScale(Config):
     """How small to run: epochs, fraction of windows kept per split, largest image side."""
 
-    name: str = "full"
-    epochs: int | None = None  # None: the base config's
-    data_fraction: float = 1.0
-    image_cap: int | None = None
-
-    def __post_init__(self) -> None:
-        if self.epochs is not None and (not isinstance(self.epochs, int) or self.epochs < 1):
-            raise ConfigError(f"scale epochs: expected an integer >= 1, got {self.epochs!r}")
-        if not 0 < self.data_fraction <= 1:
-            raise ConfigError(f"scale fraction: expected a number in (0, 1], got {self.data_fraction!r}")
-        if self.image_cap is not None and self.image_cap < 16:
-            raise ConfigError(f"scale image_cap: expected an integer >= 16, got {self.image_cap!r}")
+    name: str = option("full", "the scale's name, printed in every table")
+    epochs: int | None = option(None, "epochs of every column (default: the base config's)", min=1)
+    data_fraction: float = option(1.0, "fraction of each split's windows kept", gt=0, max=1)
+    image_cap: int | None = option(None, "largest image side (default: none)", min=16)
 
     def describe(self) -> str:
         return (f"scale '{self.name}': epochs={self.epochs or 'config'}, data fraction={self.data_fraction:g}, "
