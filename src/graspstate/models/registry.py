@@ -26,19 +26,12 @@ def register_model(name: str) -> Callable[[M], M]:
     return wrap
 
 
-def _ensure_builtin_models() -> None:
-    # Importing the families registers them; done lazily so registry.py has no import cycle.
-    from graspstate.models import c3d_vtfn, cnn_lstm, compact, late_fusion  # noqa: F401
-
-
 def list_models() -> list[str]:
     """Registered model names, sorted."""
-    _ensure_builtin_models()
     return sorted(_REGISTRY)
 
 
 def model_class(name: str) -> type[GraspStateModel]:
-    _ensure_builtin_models()
     try:
         return _REGISTRY[name]
     except KeyError:
