@@ -99,7 +99,7 @@ def _coerce(hint: Any, value: Any, where: str) -> Any:
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             if not math.isfinite(value):
                 raise ConfigError(f"{where}: expected a finite number, got {value!r}")
-            return value
+            return float(value)  # YAML's 20 and 20.0 are the same setting
         raise _Mismatch
     if hint is str:
         if isinstance(value, str):
@@ -226,7 +226,7 @@ class Config:
             raise ConfigError(f"{where}unknown {noun}(s) {unknown} of {cls.__name__}; valid {noun}s: {', '.join(known)}")
         try:
             return cls(**dict(values))
-        except ConfigError as err:
+        except ValueError as err:  # ConfigError, or a ValueError of a check in validate()
             raise ConfigError(f"{where}{err}") from None
 
     @classmethod

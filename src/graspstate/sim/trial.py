@@ -14,12 +14,11 @@ exceeded the object's damage limit, else *appropriate*.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields
-from pathlib import Path
 
 import mujoco
 import numpy as np
-import yaml
 
+from graspstate.config import Config
 from graspstate.data.layout import CaseName, CaseRecording
 from graspstate.domain import APPROPRIATE, CAMERA_HZ, EXCESSIVE, SLIDING, TACTILE_HZ
 from graspstate.sim.camera import check_view, draw_look, expose, nominal_look, write_textures
@@ -43,8 +42,8 @@ STATE_COLUMNS = (
 
 
 @dataclass(frozen=True)
-class TrialConfig:
-    """Timing of the protocol and the labelling thresholds (loadable from YAML)."""
+class TrialConfig(Config):
+    """Timing of the protocol and the labelling thresholds (loadable from YAML: ``from_yaml``)."""
 
     approach_margin_mm: float = 8.0  # fingers start this much wider than the object
     close_start_s: float = 0.1  # idle before closing: the sensors read the empty grasp first
@@ -84,7 +83,7 @@ class TrialConfig:
     camera_roll_deg: float = 0.0
     camera_fov_deg: float = 0.0
 
-    def __post_init__(self) -> None:
+    def validate(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
             low_ok = f.name in SIGNED_FIELDS or value >= 0
@@ -125,23 +124,6 @@ class TrialConfig:
     @property
     def duration_s(self) -> float:
         return self.lift_end_s + self.hold_s
-
-    @classmethod
-    def from_yaml(cls, path) -> "TrialConfig":
-        """Fields from a YAML mapping; unknown or non-numeric fields fail naming the file."""
-        try:
-            raw = yaml.safe_load(Path(path).read_text()) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise ValueError(f"{path}: cannot read the trial config ({exc})") from exc
-        if not isinstance(raw, dict):
-            raise ValueError(f"{path}: expected a mapping of TrialConfig fields")
-        unknown = sorted(set(raw) - {f.name for f in fields(cls)})
-        if unknown:
-            raise ValueError(f"{path}: unknown TrialConfig field(s) {unknown}")
-        try:
-            return cls(**{k: float(v) for k, v in raw.items()})
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"{path}: {exc}") from exc
 
 
 @dataclass(frozen=True)
