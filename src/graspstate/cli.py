@@ -187,15 +187,21 @@ def _add_train(p: argparse.ArgumentParser) -> None:
     add_config_arguments(p, TrainConfig, defaults=TrainConfig.preset_defaults, title="TrainConfig (over --config)")
 
 
+def _train_config(args, resume: bool = False):
+    """``--config`` (or, resuming, the run's own) with the TrainConfig flags given over it."""
+    from graspstate.training.api import resolve_config
+    from graspstate.training.config import TrainConfig
+
+    return resolve_config(args.config, args.out, resume, **given_arguments(args, TrainConfig))
+
+
 @command("train", "train a model; select on validation, score test once (torchrun for several processes)")
 @_training_errors
 @arguments(_add_train)
 def _train(args) -> int:
-    from graspstate.training.api import resolve_config, train
-    from graspstate.training.config import TrainConfig
+    from graspstate.training.api import train
 
-    config = resolve_config(args.config, args.out, args.resume, **given_arguments(args, TrainConfig))
-    result = train(config, args.out, resume=args.resume, progress=not args.no_progress)
+    result = train(_train_config(args, args.resume), args.out, resume=args.resume, progress=not args.no_progress)
     if result.test is not None:
         t = result.test
         print(f"{args.out}: best epoch {result.best_epoch} (validation F1 {100 * result.best_val.get('f1', 0):.2f}%); "
@@ -246,14 +252,12 @@ def _add_sweep(p: argparse.ArgumentParser) -> None:
 @_training_errors
 @arguments(_add_sweep)
 def _sweep(args) -> int:
-    from graspstate.training.api import resolve_config
-    from graspstate.training.config import TrainConfig
     from graspstate.training.sweep import SweepScale, sweep
 
     scale = SweepScale.parse(args.scale)
-    base = resolve_config(args.config, args.out, False, **given_arguments(args, TrainConfig))
-    for path in sweep(base, args.table, args.out, scale, progress=not args.no_progress, executor=args.executor,
-                      address=args.address, task_cpus=args.task_cpus, task_gpus=args.task_gpus).values():
+    for path in sweep(_train_config(args), args.table, args.out, scale, progress=not args.no_progress,
+                      executor=args.executor, address=args.address, task_cpus=args.task_cpus,
+                      task_gpus=args.task_gpus).values():
         print(path.read_text())
     return 0
 
