@@ -19,7 +19,6 @@ from graspstate.data.dataset import build_datasets
 from graspstate.data.layout import list_cases
 from graspstate.data.normalize import ChannelStats
 from graspstate.data.splits import Split, make_split
-from graspstate.data.windows import WindowSpec
 from graspstate.models.registry import create_model
 from graspstate.runs import SPLIT_FILE, STATS_FILE
 from graspstate.training.config import ConfigError, TrainConfig
