@@ -88,13 +88,25 @@ def _add_model_options(p: argparse.ArgumentParser) -> None:
     """Options common to every model family (left out: each family's own default)."""
     from graspstate.models.base import ModelConfig
 
+    p.add_argument("--config", help="YAML mapping of model options (any family's); flags override it (default: none)")
     add_config_arguments(p, ModelConfig, title="model options (every family; left out: the family's default)")
 
 
 def _model_options(args) -> dict:
+    """``--config``'s model options with the flags given over them (checked by the family's config)."""
+    import yaml
+
     from graspstate.models.base import ModelConfig
 
-    return given_arguments(args, ModelConfig)
+    loaded = {}
+    if args.config:
+        try:
+            loaded = yaml.safe_load(Path(args.config).read_text()) or {}
+        except (OSError, yaml.YAMLError) as err:
+            raise ValueError(f"{args.config}: cannot read the model options ({err})") from None
+        if not isinstance(loaded, dict):
+            raise ValueError(f"{args.config}: expected a mapping of model options, got {type(loaded).__name__}")
+    return {**loaded, **given_arguments(args, ModelConfig)}
 
 
 def _add_models(p: argparse.ArgumentParser) -> None:

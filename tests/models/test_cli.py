@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import onnx
+import pytest
 import torch
 
 from graspstate.cli import main
@@ -64,3 +65,19 @@ def test_paper_sizes(capsys):
     assert rows["image_size=224"][2:] == ["92.69", "92.69", "yes", "179.19"]
     assert rows["length=8"][2:] == ["78.54", "78.54", "yes", "112.09"]
     assert len(rows) == 6 + 5 + 3 and all(row[4] == "yes" for row in rows.values())
+
+
+def test_models_takes_a_config_of_model_options_under_its_flags(tmp_path, capsys):
+    path = tmp_path / "model.yaml"
+    path.write_text("length: 3\nimage_size: 16\nwidth: 4\n")
+    assert main(["models", "compact_c3d", "--config", str(path), "--image-size", "24", "--no-timing"]) == 0
+    small = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("compact_c3d")).split()
+    with pytest.raises(SystemExit):  # --width is one family's option: --config carries those
+        main(["models", "compact_c3d", "--width", "4", "--no-timing"])
+    capsys.readouterr()
+    path.write_text("length: 3\nimage_size: 24\nwidth: 4\n")
+    assert main(["models", "compact_c3d", "--config", str(path), "--no-timing"]) == 0
+    assert next(line for line in capsys.readouterr().out.splitlines() if line.startswith("compact_c3d")).split() == small
+    path.write_text("lenght: 3\n")
+    assert main(["models", "compact_c3d", "--config", str(path), "--no-timing"]) == 2
+    assert "unknown option(s) ['lenght']" in capsys.readouterr().err
