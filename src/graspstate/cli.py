@@ -426,13 +426,13 @@ def _view(target: str | None):
 def _add_live(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rig", required=True, help="rig.yaml (or the twin's twin.yaml)")
     p.add_argument("--run", required=True, help="training run folder (best/, stats.json, split.json)")
-    p.add_argument("--object", action="append", help="repeatable; default: the run's held-out objects")
+    p.add_argument("--object", action="append", help="repeatable (default: the run's held-out objects)")
     p.add_argument("--start", choices=["sliding", "excessive"], help="preset (default: both)")
     p.add_argument("--controller", action="append", choices=["hold", "paper", "paper-corrected", "adaptive"],
-                   help="repeatable; default paper, paper-corrected and adaptive (each drawn against hold)")
-    p.add_argument("--out", help="output folder (default RUN/live)")
-    p.add_argument("--seed", type=int, default=0, help="the twin's scene seed (as graspstate control's)")
-    p.add_argument("--view", metavar="F.rrd|spawn|URL", help="live view to Rerun: a .rrd file, a spawned viewer or a gRPC URL")
+                   help="repeatable, each drawn against hold (default: paper, paper-corrected and adaptive)")
+    p.add_argument("--out", help="output folder (default: RUN/live)")
+    p.add_argument("--seed", type=int, default=0, help="the twin's scene seed, as graspstate control's (default: 0)")
+    p.add_argument("--view", metavar="F.rrd|spawn|URL", help="live view to Rerun: a .rrd file, a spawned viewer or a gRPC URL (default: none)")
 
 
 @command("live", "closed-loop grasp adjustment on a rig (real or twin): Figs. 7-8 curves (PNG + JSON)")
@@ -468,7 +468,7 @@ def _add_record(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rig", required=True, help="rig.yaml (or the twin's twin.yaml)")
     p.add_argument("--presets", required=True, help="presets.yaml: per object, the widths/forces (and labels) to record")
     p.add_argument("--out", required=True, help="dataset root (GSA layout); existing cases are kept and skipped")
-    p.add_argument("--image-size", type=int, default=112, help="camera frames are cropped and resized to this (default 112)")
+    p.add_argument("--image-size", type=int, default=112, help="camera frames are cropped and resized to this (default: 112)")
 
 
 @command("record", "grasp-and-lift trials at preset widths/forces on a rig, written atomically in the GSA layout")
@@ -489,10 +489,10 @@ def _record_run(args) -> int:
 
 
 def _add_twin(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", help="twin.yaml (its twin: mapping; default: TwinConfig's defaults)")
-    p.add_argument("--ports-file", help="write the bound ports here as JSON (useful with port 0)")
+    p.add_argument("--config", help="twin.yaml, its twin: mapping (default: TwinConfig's defaults)")
+    p.add_argument("--ports-file", help="write the bound ports here as JSON, useful with port 0 (default: not written)")
     p.add_argument("--duration", type=float, help="serve this many seconds, then exit (default: until Ctrl-C)")
-    p.add_argument("--view", metavar="F.rrd|spawn|URL", help="log the twin's camera, taxels and true state to Rerun")
+    p.add_argument("--view", metavar="F.rrd|spawn|URL", help="log the twin's camera, taxels and true state to Rerun (default: no view)")
 
 
 @command("twin", "the digital twin: the MuJoCo rig in real time over the rig's protocols (XELA, RG2, camera, arm)")
