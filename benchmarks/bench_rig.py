@@ -46,7 +46,7 @@ def untrained_run():
 
     torch.manual_seed(0)
     model = create_model("compact_c3d", image_size=48, width=8).eval()
-    return Run(Path("untrained"), model, ChannelStats.identity(), WindowSpec(model.cfg.seq_len), ("tofu_box", "yogurt_cup", "bath_sponge"))
+    return Run(Path("untrained"), model, ChannelStats.identity(), WindowSpec(model.cfg.length), ("tofu_box", "yogurt_cup", "bath_sponge"))
 
 
 def start_twin(tmp: Path, trial: dict, image_size: int):

@@ -25,7 +25,7 @@ class Constant(torch.nn.Module):
 
     def __init__(self, state: int):
         super().__init__()
-        self.state, self.cfg = state, ModelConfig(image_size=16, seq_len=3)
+        self.state, self.cfg = state, ModelConfig(image_size=16, length=3)
 
     def forward(self, visual, tactile):
         logits = torch.zeros(1, 3)
