@@ -236,8 +236,9 @@ def _add_evaluate(p: argparse.ArgumentParser) -> None:
 def _evaluate(args) -> int:
     from graspstate.training.evaluate import evaluate_run
 
-    evaluate_run(args.run, args.data, args.split, progress=not args.no_progress)
-    print((Path(args.run) / f"eval_{args.split}.md").read_text(), end="")
+    report = evaluate_run(args.run, args.data, args.split, progress=not args.no_progress)
+    tag = args.split if report.get("split") != "all" else (Path(args.data).name or "data")
+    print((Path(args.run) / f"eval_{tag}.md").read_text(), end="")
     return 0
 
 
@@ -309,6 +310,46 @@ def _simulate(args) -> int:
     options = GenerateOptions.from_yaml(args.config, **given) if args.config else GenerateOptions(**given)
     rows = simulate(args.out, args.objects, options, _trial_config(args), load_catalogue(args.catalogue))
     print(format_summary(rows))
+    return 0
+
+
+# ------------------------------------------------------------------ sim: fit-sensor
+
+def _add_fit_sensor(p: argparse.ArgumentParser) -> None:
+    p.add_argument("root", help="real raw-tactile CSV tree: <root>/<object>/<case>/tactile_raw/<case>.csv")
+    p.add_argument("--out", default=None, metavar="PARAMS.yaml",
+                   help="write the fitted parameters here (the simulator's is src/graspstate/sim/xela_fit.yaml)")
+
+
+@command("fit-sensor", "fit the simulated pad's sensor model and clock to real raw-tactile CSVs")
+@arguments(_add_fit_sensor)
+def _fit_sensor(args) -> int:
+    from graspstate.sim.sensor_fit import fit_sensor, format_fit, write_fit
+
+    fit = fit_sensor(args.root)
+    print(format_fit(fit))
+    if args.out:
+        print(f"wrote {write_fit(fit, args.out)}")
+    return 0
+
+
+def _add_compare(p: argparse.ArgumentParser) -> None:
+    p.add_argument("sim_root", help="simulated dataset (GSA layout)")
+    p.add_argument("real_root", help="real recordings (GSA layout or raw-tactile CSV tree)")
+    p.add_argument("--out", default=None, help="output folder (default: SIM_ROOT/compare)")
+
+
+@command("compare", "per label, simulated vs real tactile statistics (markdown, JSON, time-course PNG)")
+@arguments(_add_compare)
+def _compare(args) -> int:
+    from pathlib import Path
+
+    from graspstate.sim.compare import format_markdown, run_compare
+
+    out = Path(args.out) if args.out else Path(args.sim_root) / "compare"
+    result = run_compare(args.sim_root, args.real_root, out)
+    print(format_markdown(result))
+    print(f"wrote {out / 'compare.md'}, {out / 'compare.json'}, {result['timecourse_png']}")
     return 0
 
 

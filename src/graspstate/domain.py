@@ -62,6 +62,13 @@ def tactile_to_pixels(values: np.ndarray, full_scale=TACTILE_FULL_SCALE_N) -> np
     return np.clip(np.rint(px), 0, 255).astype(np.uint8)
 
 
+def counts_to_pixels(counts: np.ndarray) -> np.ndarray:
+    """The real GSA recordings' encoding (fitted by ``graspstate fit-sensor``): every axis a
+    magnitude in counts from a zero floor, x the normal load; rounded and clipped to 0-255.
+    The simulated pad (``sim.sensors``) writes it; readings ``[..., 3]`` -> uint8 pixels."""
+    return np.clip(np.rint(np.asarray(counts, dtype=np.float64)), 0, 255).astype(np.uint8)
+
+
 def pixels_to_tactile(pixels: np.ndarray, full_scale=TACTILE_FULL_SCALE_N) -> np.ndarray:
     """Inverse of :func:`tactile_to_pixels` (up to rounding and clipping), float32."""
     p = np.asarray(pixels, dtype=np.float32)

@@ -8,7 +8,14 @@ from graspstate.sim.trial import (
     APPROPRIATE, EXCESSIVE, SLIDING, STATE_COLUMNS, GraspSession, TrialConfig, run_trial,
 )
 
-NOISE_BOUND_N = 6 * TrialConfig().tactile_noise_n  # six sigma of the taxel noise
+NOISE_BOUND = 6 * max(TrialConfig().tactile_noise_x, TrialConfig().tactile_noise_y, TrialConfig().tactile_noise_z)
+
+
+def _x_course(result) -> tuple[float, float]:
+    """Mean x (counts) over the first and last quarter of the recorded tactile rows."""
+    x = result.recording.tactile[..., 0].reshape(len(result.recording.tactile), -1).mean(axis=1)
+    q = len(x) // 4
+    return float(x[:q].mean()), float(x[-q:].mean())
 
 
 def test_no_reading_before_contact(cube):
@@ -21,16 +28,14 @@ def test_no_reading_before_contact(cube):
             else:
                 before.append(tick)
         assert touched_at is not None, "the pad never touched the object while closing"
-        assert len(before) >= 3 and before[0].state.phase == 0
-        idle = [session.pad.sensor.idle((ms - TrialConfig().time_base_ms) / 1000.0)
-                for t in before for ms in t.tactile_times_ms]
+        assert len(before) >= 1 and before[0].state.phase == 0
         readings = np.concatenate([t.tactile for t in before if len(t.tactile)])
-        # no load: only the sensor's own offset, drift and noise (dead/stuck channels as they are)
-        assert len(readings) == len(idle) and np.abs(readings - np.stack(idle)).max() < NOISE_BOUND_N
+        # no load: every axis sits at the zero floor, up to the noise
+        assert readings.min() >= 0 and readings.max() < NOISE_BOUND
         assert not any(t.state.in_contact for t in before)
-        for _ in range(3):
+        for _ in range(4):
             tick = session.step_camera_tick()
-        assert tick.tactile[-1][..., 2].sum() > 5.0  # well into the squeeze: a clear normal load
+        assert tick.tactile[-1][..., 0].mean() > 50  # well into the squeeze: a clear load on x
 
 
 def test_more_force_gives_more_deformation(force_sweep):
@@ -41,17 +46,41 @@ def test_more_force_gives_more_deformation(force_sweep):
     assert np.all(np.diff(final) > 0.5), final
 
 
-def test_too_little_force_slips_and_enough_force_lifts(force_sweep, cube):
-    weak = force_sweep[4.0].outcome
-    assert force_sweep[4.0].label == SLIDING
-    assert weak.max_slip_mm > TrialConfig().slip_threshold_mm and not weak.lifted_without_slip
-    assert weak.final_object_lift_mm < 10.0
-    for f in (10.0, 20.0):
-        o = force_sweep[f].outcome
-        assert o.lifted_without_slip and o.final_object_lift_mm > 18.0, (f, o)
-    assert force_sweep[10.0].label == APPROPRIATE
-    assert force_sweep[35.0].label == EXCESSIVE and force_sweep[35.0].outcome.damaged
-    assert force_sweep[35.0].outcome.peak_deformation_mm > cube.damage_limit_mm
+def test_sliding_lifts_partly_then_slips_and_the_load_fades(loose, cube):
+    """A loose grip carries the object at first; as the object relaxes the grip loses force, the
+    object slips back down and the taxel load falls during the lift (the real sliding cases)."""
+    lift = np.array([st.object_lift_mm for st in loose.states])
+    assert loose.label == SLIDING and loose.outcome.max_slip_mm > TrialConfig().slip_threshold_mm
+    assert lift.max() > 1.5 and lift[-1] < lift.max() - 1.5  # up partly, then down
+    normal = [st.normal_force_n for st in loose.states if st.phase >= 2]
+    assert normal[-1] < 0.8 * normal[0]
+    early, late = _x_course(loose)
+    assert late < 0.93 * early, (early, late)
+
+
+def test_appropriate_plateau_and_excessive_damage(held, cube):
+    ok, crush = held[10.0], held[35.0]
+    assert ok.label == APPROPRIATE and ok.outcome.lifted_without_slip and ok.outcome.final_object_lift_mm > 10.0
+    early, late = _x_course(ok)
+    assert 0.95 * early < late <= early + 1.0, (early, late)  # a plateau (the pad creeps a little)
+    assert crush.label == EXCESSIVE and crush.outcome.damaged
+    assert crush.outcome.peak_deformation_mm > cube.damage_limit_mm
+    early_c, late_c = _x_course(crush)
+    assert 0.95 * early_c < late_c <= early_c + 1.0
+    assert early_c > early  # harder squeeze, more load
+    assert (crush.recording.tactile == 255).mean() > (ok.recording.tactile == 255).mean()
+
+
+def test_recording_timeline_matches_the_real_recordings(loose):
+    """~66 Hz tactile clock with jitter, 30 Hz camera, ~1.5 s: 91-101 rows like the real CSVs."""
+    rec, cfg = loose.recording, TrialConfig()
+    steps = np.diff(rec.tactile_times)
+    assert 91 <= len(rec.tactile) <= 101 and 40 <= len(rec.visual) <= 46
+    assert abs(1000 / steps.mean() - cfg.tactile_hz) < 2.0 and steps.std() > 0.5
+    assert steps.min() >= 10.0 and steps.max() <= 19.0
+    assert abs(np.diff(rec.visual_times).mean() - 1000 / 30) < 0.1
+    lift_frames = sum(st.phase == 2 for st in loose.states)
+    assert 30 <= lift_frames <= 40  # the paper's 30-40 camera frames over the lift
 
 
 def test_pad_normal_force_tracks_the_command(force_sweep):
@@ -62,12 +91,11 @@ def test_pad_normal_force_tracks_the_command(force_sweep):
         assert np.max(np.abs(np.array(steady) - f)) <= 0.05 * f + 0.3, (f, min(steady), max(steady))
 
 
-def test_instantaneous_states_follow_the_physics(force_sweep):
-    weak = [s.state for s in force_sweep[4.0].states if s.phase >= 2]
-    assert SLIDING in weak
-    assert all(s.state == APPROPRIATE for s in force_sweep[10.0].states)
+def test_instantaneous_states_follow_the_physics(force_sweep, loose):
+    assert SLIDING in [s.state for s in loose.states if s.phase >= 2]
+    assert all(s.state == APPROPRIATE for s in force_sweep[4.0].states)
     assert force_sweep[35.0].states[-1].state == EXCESSIVE
-    assert all(s.state != SLIDING for s in force_sweep[4.0].states if s.phase < 2)
+    assert all(s.state != SLIDING for s in loose.states if s.phase < 2)
 
 
 def test_same_seed_same_trial_and_recording_shape(cube):
@@ -84,28 +112,29 @@ def test_same_seed_same_trial_and_recording_shape(cube):
     # shapes, rates and the ground truth that goes into the GSA case
     cfg = TrialConfig()
     assert ra.visual.shape[1:] == (24, 24, 3) and ra.visual.dtype == np.uint8
-    assert len(ra.visual) == int(cfg.duration_s * cfg.camera_hz) + 1
+    first = int(np.ceil(cfg.record_start_s * cfg.camera_hz - 1e-9))  # recording starts before the lift
+    assert len(ra.visual) == int(cfg.duration_s * cfg.camera_hz) + 1 - first
     assert ra.extras["tactile_forces"].shape == (len(ra.tactile), 4, 4, 3)
     assert ra.extras["state_per_visual_frame"].shape == (len(ra.visual), len(STATE_COLUMNS))
     assert np.all(np.diff(ra.visual_times) > 0) and np.all(np.diff(ra.tactile_times) > 0)
     assert abs(np.diff(ra.visual_times).mean() - 1000 / 30) < 0.1
-    assert abs(np.diff(ra.tactile_times).mean() - 1000 / 60) < 0.1
-    # every 5-frame visual window holds exactly 10 tactile frames strictly inside it
+    assert abs(np.diff(ra.tactile_times).mean() - 1000 / cfg.tactile_hz) < 0.6
+    # 5-frame visual windows hold 10-12 tactile frames strictly inside them (the window takes 10)
     vt, tt = ra.visual_times, ra.tactile_times
     counts = [np.sum((tt > vt[i]) & (tt < vt[i + 5])) for i in range(len(vt) - 5)]
-    assert set(counts) == {10}
+    assert min(counts) >= 10 and max(counts) <= 12
     # the camera sees the scene change as the fingers squeeze the object
     assert ra.visual[0].std() > 5
     assert np.abs(ra.visual[0].astype(int) - ra.visual[-1].astype(int)).mean() > 2
 
 
-def test_command_is_clamped_and_acts_during_the_lift(cube, force_sweep):
-    with GraspSession(cube, 0.0, 4.0, seed=3, render=False) as session:
+def test_command_is_clamped_and_acts_during_the_lift(cube, loose):
+    with GraspSession(cube, cube.width_mm - 1.0, 20.0, seed=3, render=False) as session:
         session.command(500.0, 100.0)
         assert (session.command_width_mm, session.command_force_n) == (MAX_WIDTH_MM, MAX_FORCE_N)
         session.command(-5.0, 0.0)
         assert (session.command_width_mm, session.command_force_n) == (MIN_WIDTH_MM, MIN_FORCE_N)
-        session.command(0.0, 4.0)
+        session.command(cube.width_mm - 1.0, 20.0)
         while session.phase < 2:
             session.step_camera_tick()
         session.step_camera_tick()
@@ -114,8 +143,8 @@ def test_command_is_clamped_and_acts_during_the_lift(cube, force_sweep):
             tick = session.step_camera_tick()
         assert tick.state.command_force_n == 25.0
         rescued = session.outcome()
-    assert rescued.max_slip_mm < force_sweep[4.0].outcome.max_slip_mm - 5.0
-    assert rescued.final_object_lift_mm > 10.0
+    assert rescued.max_slip_mm < loose.outcome.max_slip_mm - 5.0
+    assert rescued.final_object_lift_mm > 8.0
     with pytest.raises(RuntimeError, match="done"):
         session.step_camera_tick()
 
@@ -124,7 +153,8 @@ def test_trial_config_yaml_and_validation(tmp_path):
     good = tmp_path / "t.yaml"
     good.write_text("lift_speed_mm_s: 20\nhold_s: 0.1\n")
     cfg = TrialConfig.from_yaml(good)
-    assert cfg.lift_speed_mm_s == 20.0 and abs(cfg.duration_s - (0.45 + 1.0 + 0.1)) < 1e-9
+    base = TrialConfig()
+    assert cfg.lift_speed_mm_s == 20.0 and abs(cfg.duration_s - (base.lift_start_s + base.lift_mm / 20 + 0.1)) < 1e-9
     bad = tmp_path / "bad.yaml"
     bad.write_text("lift_speed: 20\n")
     with pytest.raises(ValueError, match=r"bad\.yaml.*lift_speed"):

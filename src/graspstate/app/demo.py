@@ -113,11 +113,12 @@ class DemoConfig(Config):
         return TrialConfig(**{**DEMO_TRIAL, **self.trial})
 
     def window_start_offset(self) -> int:
-        """``start_offset``, or the index of the first camera frame at or after the lift start."""
+        """``start_offset``, or the index of the first recorded camera frame at or after the lift start."""
         if self.start_offset is not None:
             return self.start_offset
         trial = self.trial_config()
-        return math.ceil(trial.lift_start_s * trial.camera_hz - 1e-9)
+        first_recorded = math.ceil(trial.record_start_s * trial.camera_hz - 1e-9)
+        return max(0, math.ceil(trial.lift_start_s * trial.camera_hz - 1e-9) - first_recorded)
 
     def experiment_config(self) -> ExperimentConfig:
         return ExperimentConfig.from_dict({"seed": self.seed, "camera_size": self.image_size, **self.control},

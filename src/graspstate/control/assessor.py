@@ -106,7 +106,7 @@ class WindowPreprocess:
             raise ValueError(f"image_size must be a positive integer, got {image_size!r}")
         self.image_size = image_size
         s = stats or ChannelStats.identity()
-        self._visual_affine, self._tactile_affine = s.affine("visual"), s.affine("tactile")
+        self._visual_affine, self._stats = s.affine("visual"), s
 
     def frame(self, frame: np.ndarray) -> np.ndarray:
         return resize_frame(frame, self.image_size)
@@ -117,7 +117,7 @@ class WindowPreprocess:
 
     def tactile(self, frames: np.ndarray) -> torch.Tensor:
         """uint8 [2m, 4, 4, 3] -> normalised float32 [3, 2m, 4, 4]."""
-        return to_tensor(channel_first(frames), *self._tactile_affine)
+        return torch.from_numpy(self._stats.tactile_window(channel_first(frames)))
 
 
 class GraspStateAssessor:

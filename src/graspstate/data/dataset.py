@@ -8,6 +8,7 @@ skipped and counted (never padded).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import warnings
 from dataclasses import dataclass, field
@@ -23,7 +24,7 @@ from graspstate.checks import check_number_fields
 from graspstate.data.cache import open_cached
 from graspstate.data.layout import DataFormatError, list_cases
 from graspstate.data.normalize import ChannelStats, compute_stats
-from graspstate.data.sources import CaseSource, JpgCase
+from graspstate.data.sources import CaseSource, CsvCase, JpgCase, is_tactile_only
 from graspstate.data.splits import Split
 from graspstate.data.windows import WindowSpec, case_windows, resolve_offset
 
@@ -62,6 +63,11 @@ class GSAWindowDataset(Dataset):
     ``start_offsets`` (int or ``{object: frames}``) skips each object's approach phase.
     ``tactile_csv`` is the root of a raw-tactile CSV tree to use instead of the tactile JPGs.
     ``stats`` normalises per channel (None: values stay in [0, 1]).
+
+    A tree of raw-tactile CSV cases without a camera stream (the public fork's layout) loads as a
+    tactile-only dataset (``tactile_only``): visual tensors are empty ``[3, m, 0, 0]`` and windows
+    lie on the tactile clock (``windows.tactile_clock``). A tree mixing such cases with camera
+    cases is refused, naming one of each.
     """
 
     def __init__(
@@ -77,10 +83,12 @@ class GSAWindowDataset(Dataset):
         tactile_csv: os.PathLike | str | None = None,
         cache_dir: os.PathLike | str | None = None,
         progress: bool = True,
+        load_visual: bool = True,
     ):
         if not isinstance(image_size, int) or image_size < 1:
             raise ValueError(f"image_size must be a positive integer, got {image_size!r}")
         self.root, self.spec, self.image_size = Path(root), spec, image_size
+        self.load_visual = bool(load_visual)  # False: empty visual tensors (a tactile-only model)
         self.report = LoadReport()
         bad_names: list[DataFormatError] = []
         refs = list_cases(root, list(objects) if objects is not None else None, bad_names=bad_names)
@@ -89,6 +97,14 @@ class GSAWindowDataset(Dataset):
                 raise exc
             self.report.skipped_cases.append((str(exc.path), str(exc)))
         self.sources: list[CaseSource] = []
+        self.tactile_only = bool(refs) and is_tactile_only(refs[0]) and tactile_csv is None
+        if tactile_csv is None:
+            kinds = {ref.key: is_tactile_only(ref) for ref in refs}
+            if len(set(kinds.values())) > 1:
+                camera = next(k for k, v in kinds.items() if not v)
+                csv_only = next(k for k, v in kinds.items() if v)
+                raise DataFormatError(self.root, f"mixes camera cases (e.g. {camera}) with CSV-only cases without "
+                                      f"visual/ (e.g. {csv_only}); keep tactile-only recordings in a tree of their own")
         case_of, vidx, tidx, labels = [], [], [], []
         for ref in tqdm(refs, desc="loading cases", unit="case", disable=not progress or len(refs) < 20):
             try:
@@ -119,6 +135,8 @@ class GSAWindowDataset(Dataset):
         self.set_stats(stats)
 
     def _open(self, ref, tactile_csv, cache_dir) -> CaseSource:
+        if self.tactile_only:
+            return CsvCase(ref)
         if cache_dir is None:
             return JpgCase(ref, self.image_size, tactile_csv)
         source, built = open_cached(ref, cache_dir, self.image_size, tactile_csv)
@@ -130,7 +148,7 @@ class GSAWindowDataset(Dataset):
         self.stats = stats
         s = stats or ChannelStats.identity()
         self._visual_affine = s.affine("visual")
-        self._tactile_affine = s.affine("tactile")
+        self._stats_or_identity = s
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -139,8 +157,11 @@ class GSAWindowDataset(Dataset):
         if not -len(self) <= k < len(self):
             raise IndexError(f"window {k} out of range for {len(self)} windows")
         source = self.sources[self.window_case[k]]
-        visual = to_tensor(source.visual(self._vidx[k]), *self._visual_affine)
-        tactile = to_tensor(source.tactile(self._tidx[k]), *self._tactile_affine)
+        if self.load_visual:
+            visual = to_tensor(source.visual(self._vidx[k]), *self._visual_affine)
+        else:
+            visual = torch.zeros((3, self.spec.length, 0, 0))
+        tactile = torch.from_numpy(self._stats_or_identity.tactile_window(source.tactile(self._tidx[k])))
         return visual, tactile, int(self.labels[k])
 
     @property
@@ -247,19 +268,22 @@ def build_datasets(
     cache_dir: os.PathLike | str | None = None,
     *,
     stats: ChannelStats | None = None,
+    tactile_norm: str = "global",
     **kwargs,
 ) -> tuple[GSAWindowDataset, GSAWindowDataset, GSAWindowDataset, ChannelStats]:
     """Train, validation and test datasets of a split, normalised with training-split statistics.
 
-    ``stats`` given (e.g. loaded next to a checkpoint) is used as is instead of recomputing.
-    Other keyword arguments (``start_offsets``, ``skip_broken``, ``tactile_csv``, ``progress``)
-    go to every :class:`GSAWindowDataset`.
+    ``stats`` given (e.g. loaded next to a checkpoint) is used as is instead of recomputing;
+    otherwise the training split's, with ``tactile_norm`` (``normalize.TACTILE_NORMS``).
+    Other keyword arguments (``start_offsets``, ``skip_broken``, ``tactile_csv``, ``progress``,
+    ``load_visual``) go to every :class:`GSAWindowDataset`.
     """
     def make(objects):
         return GSAWindowDataset(root, objects, spec, image_size, cache_dir=cache_dir, **kwargs)
 
     train = make(split.train)
-    stats = stats or train.compute_stats()
+    if stats is None:
+        stats = dataclasses.replace(train.compute_stats(), tactile_norm=tactile_norm)
     datasets = [train, make(split.val), make(split.test)]
     for ds in datasets:
         ds.set_stats(stats)

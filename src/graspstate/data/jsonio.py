@@ -7,14 +7,23 @@ import os
 from pathlib import Path
 
 
-def write_json(path: os.PathLike | str, data: dict) -> Path:
-    """Write ``data`` as indented JSON to ``path`` via a temporary file in the same folder."""
+def write_text(path: os.PathLike | str, text: str) -> Path:
+    """Write ``text`` to ``path`` via a temporary file in the same folder (never a half file)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return path
+
+
+def write_json(path: os.PathLike | str, data: dict) -> Path:
+    """Write ``data`` as indented JSON to ``path`` via a temporary file in the same folder."""
+    return write_text(path, json.dumps(data, indent=2) + "\n")
 
 
 def read_json_object(path: os.PathLike | str, what: str) -> dict:

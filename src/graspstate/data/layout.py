@@ -264,11 +264,12 @@ def read_case(path: os.PathLike | str, tactile_csv: os.PathLike | str | None = N
 
 
 def write_image(path: Path, frame: np.ndarray, quality: int = 95) -> None:
-    """Save an RGB frame as JPEG. Frames no larger than the taxel grid keep full chroma (4:4:4):
-    PIL's default 4:2:0 would average each 2x2 block of taxels and lose single-taxel detail."""
+    """Save an RGB frame as JPEG. Frames no larger than the taxel grid keep full chroma (4:4:4) and
+    quality 100: PIL's default 4:2:0 would average each 2x2 block of taxels, and quality 95 moves a
+    taxel by ~3 counts on average (more than the real pad's noise) and lifts most exact zeros."""
     frame = np.ascontiguousarray(frame, dtype=np.uint8)
-    subsampling = 0 if frame.shape[0] <= TAXEL_GRID[0] and frame.shape[1] <= TAXEL_GRID[1] else -1
-    Image.fromarray(frame, "RGB").save(path, "JPEG", quality=quality, subsampling=subsampling)
+    taxels = frame.shape[0] <= TAXEL_GRID[0] and frame.shape[1] <= TAXEL_GRID[1]
+    Image.fromarray(frame, "RGB").save(path, "JPEG", quality=100 if taxels else quality, subsampling=0 if taxels else -1)
 
 
 def write_case(
@@ -380,3 +381,24 @@ def read_tactile_csv(path: os.PathLike | str) -> TactileCSV:
     # columns are x_t00..x_t15, y_..., z_...: [N, 3, 16] -> [N, 4, 4, 3]
     values = taxels.reshape(len(rows), 3, *TAXEL_GRID).transpose(0, 2, 3, 1).copy()
     return TactileCSV(first[col["object"]].strip(), case, times, values)
+
+
+def write_tactile_csv(path: os.PathLike | str, object_name: str, case: CaseName | str, times: np.ndarray,
+                      frames: np.ndarray) -> Path:
+    """Write a raw-tactile CSV (the public fork's layout, CRLF line ends): ``frames`` uint8
+    [N, 4, 4, 3] pixels, ``times`` epoch ms; via a temporary name, then renamed into place."""
+    from graspstate.data.jsonio import write_text
+
+    name = case if isinstance(case, CaseName) else CaseName.parse(str(case))
+    frames = np.asarray(frames)
+    if frames.ndim != 4 or frames.shape[1:] != (*TAXEL_GRID, 3) or len(frames) != len(times):
+        raise ValueError(f"{path}: expected frames [N, 4, 4, 3] with one time stamp each, got {frames.shape}, {len(times)}")
+    values = (frames.astype(np.float32) / np.float32(255.0)).transpose(0, 3, 1, 2).reshape(len(frames), -1)
+    lines = [",".join(CSV_META_COLUMNS + CSV_TAXEL_COLUMNS)]
+    for i, (t, row) in enumerate(zip(np.asarray(times, np.float64), values)):
+        meta = [object_name, str(name), format_width(name.width), str(name.force), str(name.label), str(i), repr(float(t))]
+        lines.append(",".join(meta + [repr(float(v)) for v in row]))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # newline="" is not available through write_text: write CRLF explicitly
+    return write_text(path, "\r\n".join(lines) + "\r\n")

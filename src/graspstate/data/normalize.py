@@ -19,6 +19,13 @@ import numpy as np
 from graspstate.data.jsonio import read_json_object, write_json
 
 MIN_STD = 1.0 / 255.0  # a constant channel (e.g. an unused taxel axis) is not blown up by 1/0
+# tactile normalisation: "global" = the training split's per-channel mean/std; "window" = every
+# axis of a window divided by the window's mean x (its load level) plus WINDOW_LEVEL_FLOOR, so a
+# model sees the pattern (spread over the pad, y/x and z/x, the course over time) and not the
+# level, which differs between objects and pads. Both live in the run's stats.json, so training,
+# evaluation (simulated or real) and the streaming assessor apply the same one.
+TACTILE_NORMS = ("global", "window")
+WINDOW_LEVEL_FLOOR = 0.02  # ~5 counts: a window with no contact is not blown up
 
 
 @dataclass(frozen=True)
@@ -29,8 +36,11 @@ class ChannelStats:
     visual_std: tuple[float, float, float]
     tactile_mean: tuple[float, float, float]
     tactile_std: tuple[float, float, float]
+    tactile_norm: str = "global"
 
     def __post_init__(self) -> None:
+        if self.tactile_norm not in TACTILE_NORMS:
+            raise ValueError(f"ChannelStats.tactile_norm: expected one of {TACTILE_NORMS}, got {self.tactile_norm!r}")
         for name in ("visual_mean", "visual_std", "tactile_mean", "tactile_std"):
             value = tuple(float(v) for v in getattr(self, name))
             if len(value) != 3 or not all(math.isfinite(v) for v in value):
@@ -53,7 +63,16 @@ class ChannelStats:
         return 1.0 / (255.0 * std), -mean / std
 
     def to_dict(self) -> dict:
-        return {k: list(v) for k, v in asdict(self).items()}
+        return {k: (v if isinstance(v, str) else list(v)) for k, v in asdict(self).items()}
+
+    def tactile_window(self, frames: np.ndarray) -> np.ndarray:
+        """Channel-first uint8 tactile window ``[3, k, 4, 4]`` -> float32 model input."""
+        if self.tactile_norm == "window":
+            x = frames.astype(np.float32) / 255.0
+            return x / (x[0].mean() + WINDOW_LEVEL_FLOOR)
+        scale, bias = self.affine("tactile")
+        x = frames.astype(np.float32)
+        return x * scale[:, None, None, None] + bias[:, None, None, None]
 
     @classmethod
     def from_dict(cls, data: dict, where: str = "stats") -> "ChannelStats":
@@ -61,7 +80,7 @@ class ChannelStats:
         missing = [f for f in fields if f not in data]
         if missing:
             raise ValueError(f"{where}: missing field(s) {missing}")
-        return cls(**{f: data[f] for f in fields})
+        return cls(**{f: data[f] for f in fields}, tactile_norm=data.get("tactile_norm", "global"))
 
     def save(self, path: os.PathLike | str) -> Path:
         """Write as JSON (to a temporary name, then renamed), e.g. next to a checkpoint."""
@@ -95,7 +114,8 @@ class StatsAccumulator:
         return mean, np.maximum(np.sqrt(var), MIN_STD)
 
     def result(self) -> ChannelStats:
-        vm, vs = self._mean_std("visual")
+        """The statistics; a tactile-only dataset (no camera frames) gets identity visual statistics."""
+        vm, vs = self._mean_std("visual") if self._n["visual"] else (np.zeros(3), np.ones(3))
         tm, ts = self._mean_std("tactile")
         return ChannelStats(tuple(vm), tuple(vs), tuple(tm), tuple(ts))
 

@@ -19,6 +19,7 @@ from PIL import Image
 from graspstate.data.layout import (
     TACTILE_DIR,
     VISUAL_DIR,
+    DataFormatError,
     CaseRef,
     case_csv_path,
     case_time_stamps,
@@ -26,6 +27,7 @@ from graspstate.data.layout import (
     read_tactile_csv,
 )
 from graspstate.data.validate import CaseCheck, check_case
+from graspstate.data.windows import tactile_clock
 from graspstate.domain import TAXEL_GRID
 
 
@@ -91,9 +93,57 @@ class JpgCase:
         return channel_first(np.stack([load_visual(self._visual_files[i], self.image_size) for i in idx]))
 
     def tactile(self, idx: np.ndarray) -> np.ndarray:
-        if self._tactile_frames is not None:
-            return channel_first(self._tactile_frames[idx])
-        return channel_first(np.stack([read_image(self._tactile_files[i], TAXEL_GRID) for i in idx]))
+        if self._tactile_frames is None:  # decoded once: a case's taxel frames are a few kB
+            self._tactile_frames = np.stack([read_image(p, TAXEL_GRID) for p in self._tactile_files])
+        return channel_first(self._tactile_frames[idx])
 
     def all_frames(self) -> tuple[np.ndarray, np.ndarray]:
         return (self.visual(np.arange(len(self.visual_times))), self.tactile(np.arange(len(self.tactile_times))))
+
+
+def is_tactile_only(ref: CaseRef) -> bool:
+    """A raw-tactile CSV case without a camera stream (no ``visual/``, a ``tactile_raw/<case>.csv``)."""
+    return not (ref.path / VISUAL_DIR).exists() and case_csv_path(ref.path).is_file()
+
+
+class CsvCase:
+    """A tactile-only case read from its raw-tactile CSV: no visual frames (``visual`` gives
+    ``[3, k, 0, 0]``), windows on the tactile clock (:func:`graspstate.data.windows.tactile_clock`)."""
+
+    def __init__(self, ref: CaseRef):
+        check_case(ref.path, decode=False).raise_if_broken()
+        csv = read_tactile_csv(case_csv_path(ref.path))
+        if csv.object != ref.object or csv.case != ref.name:
+            raise DataFormatError(case_csv_path(ref.path), f"rows name {csv.object}/{csv.case}, "
+                                  f"expected {ref.object}/{ref.folder} (the folder holding the CSV)")
+        self.ref = ref
+        self._tactile = csv.frames_uint8()
+        self.tactile_times = csv.times
+        self.visual_times = tactile_clock(csv.times)
+        self.nominal_times = False
+
+    def visual(self, idx: np.ndarray) -> np.ndarray:
+        return np.zeros((3, len(idx), 0, 0), dtype=np.uint8)
+
+    def tactile(self, idx: np.ndarray) -> np.ndarray:
+        return channel_first(self._tactile[idx])
+
+    def all_frames(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.zeros((3, 0, 0, 0), dtype=np.uint8), self.tactile(np.arange(len(self.tactile_times)))
+
+
+def tactile_stream(ref: CaseRef) -> tuple[np.ndarray, np.ndarray]:
+    """A case's tactile frames (uint8 [N, 4, 4, 3]) and their time stamps (ms), from its CSV when it
+    has no camera stream, else from its tactile JPGs (for statistics; no visual frames are read)."""
+    if is_tactile_only(ref):
+        csv = read_tactile_csv(case_csv_path(ref.path))
+        return csv.frames_uint8(), csv.times
+    check = check_case(ref.path, decode=False)
+    check.raise_if_broken()
+    if check.tactile_source == "csv":
+        csv = read_tactile_csv(case_csv_path(ref.path))
+        return csv.frames_uint8(), csv.times
+    frames = np.stack([read_image(ref.path / TACTILE_DIR / f"{i}.jpg", TAXEL_GRID) for i in range(check.tactile.count)])
+    _, times, _ = case_time_stamps(check.visual.times if check.visual else None, check.visual.count if check.visual else 0,
+                                   check.tactile.times, check.tactile.count)
+    return frames, times

@@ -14,6 +14,13 @@ stamps lie strictly between ``visual_times[i]`` and ``visual_times[i + m*d]``, e
 them, the first ``2m``. A window with fewer than ``2m`` such tactile frames is skipped and
 counted, never padded. At a live camera frame ``k`` the newest complete window is therefore the
 one with ``i = k - m*d`` (see :func:`newest_window`).
+
+A tactile-only case (the raw-tactile CSV recordings have no camera) gets its windows on the tactile
+clock through the same rule: :func:`tactile_clock` places a virtual camera stamp between every
+second pair of tactile stamps, so the window starting at virtual frame ``i`` holds exactly the
+tactile frames ``2i, ..., 2i + 2m - 1`` (with frame spacing ``d``: every ``d``-th of
+``2i ... 2i + 2md - 1``); windows start every second tactile frame (every ``2s``-th in the
+window-step mode), and nothing else about windows changes.
 """
 
 from __future__ import annotations
@@ -97,6 +104,17 @@ def _as_times(times: np.ndarray, what: str) -> np.ndarray:
     if len(arr) > 1 and not np.all(np.diff(arr) > 0):
         raise ValueError(f"{what} time stamps must be strictly increasing")
     return arr
+
+
+def tactile_clock(tactile_times: np.ndarray) -> np.ndarray:
+    """Virtual camera stamps for a tactile-only case: the midpoints before tactile frames 0, 2, 4, ...
+    (and after the last frame), so that ``2m`` tactile frames lie strictly between stamps ``i`` and
+    ``i + m``. A case with fewer than two tactile frames has no windows (one stamp)."""
+    tt = _as_times(tactile_times, "tactile")
+    if len(tt) < 2:
+        return tt[:1].copy()
+    edges = np.concatenate([[tt[0] - (tt[1] - tt[0]) / 2], (tt[1:] + tt[:-1]) / 2, [tt[-1] + (tt[-1] - tt[-2]) / 2]])
+    return edges[::2].copy()
 
 
 def windows_at(

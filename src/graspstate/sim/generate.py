@@ -139,10 +139,15 @@ def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int) ->
     w0 = spec.width_mm
     f_slip, f_dmg = cal.slip_force_n, cal.damage_force_n
     lo_f, hi_f = MIN_FORCE_N, MAX_FORCE_N
-    if not (lo_f < f_slip < f_dmg < hi_f):
+    if not (lo_f <= f_slip < f_dmg < hi_f):
         raise ValueError(
             f"object {spec.name!r}: calibrated slip force {f_slip:.1f} N and damage force {f_dmg:.1f} N do not "
             f"leave room for all three labels inside {lo_f:g}-{hi_f:g} N; tune its catalogue entry")
+    # sliding grasps come from a loose width, as in every real recording (all at the RG2's least
+    # force, with a width that barely closes on the object); the squeeze aims below what would
+    # carry the weight
+    force_sliding = False
+    carry_squeeze = spec.estimated_slip_force_n() / max(cal.stiffness_n_per_mm, 0.05)
     # width-limited appropriate grasps: a squeeze whose elastic force carries the weight with margin
     # (Coulomb's estimate too: a force-limited grip is helped by the object wedging between the pads)
     hold_force = 1.5 * max(f_slip, spec.estimated_slip_force_n())
@@ -160,6 +165,8 @@ def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int) ->
         rng = np.random.default_rng(trial_seed(seed, spec.name, 10_000 + i))
         for _attempt in range(200):
             mech = "width" if rng.random() < 0.35 and width_mechanism[target] else "force"
+            if target == SLIDING and not force_sliding:
+                mech = "width"
             if target == SLIDING and mech == "force":
                 force = _between(rng, lo_f, max(lo_f + 0.5, 0.85 * f_slip))
             elif target == SLIDING:  # grip too loose: target width just inside the object
@@ -175,7 +182,7 @@ def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int) ->
                 squeeze = cal.squeeze_at(force)
                 width = _between(rng, max(0.0, w0 - 1.6 * squeeze - 15.0), max(0.0, w0 - 1.3 * squeeze - 3.0))
             elif target == SLIDING:
-                width = w0 - _between(rng, 0.3, 1.5)
+                width = w0 - _between(rng, -1.2, max(0.0, min(1.5, 0.8 * carry_squeeze)))
             else:
                 squeeze = _between(rng, lo_d, hi_d)
                 # the finger servos are springs in series with the object: each finger stops short of

@@ -93,10 +93,11 @@ def _fmt(*values: float) -> str:
     return " ".join(f"{v:.6g}" for v in values)
 
 
-def grasp_height_m(spec: ObjectSpec, height_scale: float = 1.0) -> float:
-    """Height of the pad centres: the object's mid-height. (The trilinear flex can only taper
-    linearly, so an off-centre grip tilts the squeezed faces and loads just one taxel row.)"""
-    return spec.size_mm[2] * height_scale / 2000.0 + FLEX_RADIUS_MM / 1000.0
+def grasp_height_m(spec: ObjectSpec, height_scale: float = 1.0, share: float = 0.5) -> float:
+    """Height of the pad centres: ``share`` of the object's height (0.5: mid-height). Above the
+    middle, a pad that slips up the object runs off its top and loses load, as real sliding
+    grasps do."""
+    return spec.size_mm[2] * height_scale * share / 1000.0 + FLEX_RADIUS_MM / 1000.0
 
 
 def _rg2_finger_visuals(side: str, sign: float, pt: float, pw: float, ph: float) -> str:
@@ -130,8 +131,10 @@ def _clutter_mjcf(look: "Look", table_z: float) -> tuple[str, str]:
 
 
 def build_mjcf(spec: ObjectSpec, variation: SceneVariation = SceneVariation(), image_size: int = 112,
-               start_gap_mm: float = MAX_WIDTH_MM, look: "Look | None" = None) -> str:
-    """The MJCF text of the rig holding ``spec``; the fingers start ``start_gap_mm`` apart.
+               start_gap_mm: float = MAX_WIDTH_MM, look: "Look | None" = None,
+               grasp_share: float = 0.5) -> str:
+    """The MJCF text of the rig holding ``spec``; the fingers start ``start_gap_mm`` apart, the pads
+    at ``grasp_share`` of the object's height.
 
     ``look`` (``camera.draw_look``; default the nominal one) sets the camera pose, the lights, the
     background clutter and which textures the camera sees. It changes nothing of the physics: every
@@ -151,7 +154,7 @@ def build_mjcf(spec: ObjectSpec, variation: SceneVariation = SceneVariation(), i
     oz = sz / 2.0 + r + 0.0005
     ox, oy = (v / 1000.0 for v in variation.offset_mm)
     pt, pw, ph = (v / 1000.0 for v in PAD_HALF_MM)
-    zc = grasp_height_m(spec, kz)
+    zc = grasp_height_m(spec, kz, grasp_share)
     rgb1, rgb2 = variation.colours or (spec.rgb1, spec.rgb2)
     open_half = MAX_WIDTH_MM / 2000.0
     q0 = (MAX_WIDTH_MM - float(np.clip(start_gap_mm, MIN_WIDTH_MM, MAX_WIDTH_MM))) / 2000.0

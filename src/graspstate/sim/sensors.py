@@ -5,20 +5,21 @@ reading is built from ``mj_contactForce`` over the pad's contact points. Each co
 spread over the taxels with a Gaussian kernel (the elastomer cover of a uSkin spreads a point load
 over neighbouring taxels), so a contact's share is preserved and the total equals the contact force.
 
-Tactile image (the GSA layout's 4x4 RGB JPG, R, G, B = x, y, z): the shared encoding of
-:func:`graspstate.domain.tactile_to_pixels` at the simulator's full scale
-(``domain.TACTILE_FULL_SCALE_N``)::
+Tactile image (the GSA layout's 4x4 RGB JPG, R, G, B = x, y, z), as the real recordings encode a
+XELA reading (fitted by ``graspstate fit-sensor``, :mod:`graspstate.sim.sensor_fit`): every axis is a
+magnitude in counts from a zero floor, clipped to 0-255 and rounded, and
 
-    R = 128 + 127 * shear_x / TACTILE_SHEAR_FULL_SCALE_N     (x: along the pad, horizontal)
-    G = 128 + 127 * shear_y / TACTILE_SHEAR_FULL_SCALE_N     (y: along the pad, vertical, up > 0)
-    B = 255 * normal / TACTILE_NORMAL_FULL_SCALE_N           (z: pressing into the pad > 0)
+* every axis follows the normal load through a saturating response,
+  ``A_axis * g_trial * g_taxel * F / (F + F_half_axis / 16)`` per taxel (F in N), ``x`` the
+  strongest and steepest, ``y``/``z`` weaker and less steep, times a per-taxel ratio (log-normal);
+* ``y`` adds ``k`` * |vertical shear| (the weight carried during the lift), ``z`` ``k`` * |horizontal shear|;
+* a held load reads a little less over time (creep, the fitted relative fall per second);
+* white noise per axis; channels dead per trial (reading 0) with the fitted share per axis.
 
-clipped to 0-255 and rounded; forces are per taxel in newtons.
-
-The pad's output is not the contact force itself: :class:`TactileSensorModel` turns it into what a
-XELA uSkin reports (per-taxel gains and offsets, baseline drift, crosstalk between neighbouring
-taxels, white noise, saturation, and a few dead or stuck channels, as in the real recordings). A
-noiseless force readout would make the tactile stream an unrealistic shortcut.
+The trial gain ``g_trial`` and the taxel gains are drawn per trial with the fitted spreads between
+objects and over the pad, so levels vary between trials as they do between real objects and a
+model cannot lean on one object's level. The parameters come from the fitted file shipped with the
+package (``sim/xela_fit.yaml``) and can be overridden through ``TrialConfig.tactile_*``.
 """
 
 from __future__ import annotations
@@ -32,98 +33,140 @@ import mujoco
 import numpy as np
 
 from graspstate.checks import check_number_fields
-from graspstate.domain import TACTILE_FULL_SCALE_N, TAXEL_GRID, pixels_to_tactile, tactile_to_pixels
+from graspstate.domain import TAXEL_GRID, TAXELS, counts_to_pixels
 from graspstate.sim.scene import PAD_HALF_MM
 
 TAXEL_ROWS, TAXEL_COLS = TAXEL_GRID
+N_TAXELS = TAXELS
+FULL_SCALE_COUNTS = 255.0
 SPREAD_SIGMA_TAXELS = 0.6  # Gaussian spread of a point load, in taxel pitches
+# The y rise over a real lift (fitted, counts) is turned into counts per newton of shear with the
+# shear one pad carries for a reference object of 0.2 kg (half its weight): the real objects'
+# weights are not recorded, so this reference is the one assumption of the shear gain.
+REFERENCE_PAD_SHEAR_N = 0.2 * 9.81 / 2
 
 
 @dataclass(frozen=True)
 class TactileSensorModel:
-    """How a uSkin-like pad distorts the true taxel forces; every field 0 gives the ideal sensor.
+    """How the GSA/XELA pad turns taxel forces into counts (see the module docstring).
 
-    Per trial (drawn once from the trial's seed): a sensitivity gain per taxel and axis,
-    uniform in ``1 +- gain_spread``; a baseline offset per taxel and axis, N(0, ``offset_n``);
-    a baseline drift rate, N(0, ``drift_n_per_s``) per second; dead channels (read 0) with
-    probability ``dead_channel_prob`` and channels stuck at full scale (like the real recordings'
-    channels pinned at 1.0) with probability ``stuck_channel_prob``. Per reading: each taxel also
-    picks up ``crosstalk`` times the load of each of its 4-neighbours, white noise N(0, ``noise_n``)
-    is added, and the normal axis saturates at ``saturation_n`` (shear at ``shear_saturation_n``;
-    0 disables saturation).
+    ``ideal()`` gives a noiseless, gain-1 pad with no dead channels; ``fitted()`` the parameters of
+    the shipped fit (the default of every ``TrialConfig``).
     """
 
-    noise_n: float = 0.03
-    offset_n: float = 0.05
-    gain_spread: float = 0.25
-    drift_n_per_s: float = 0.03
-    crosstalk: float = 0.06
-    saturation_n: float = 1.5
-    shear_saturation_n: float = 0.6
-    dead_channel_prob: float = 0.02
-    stuck_channel_prob: float = 0.01
+    half_force_x: float = 1.0  # pad-total normal force at half response, per axis (per taxel: / 16)
+    half_force_y: float = 1.0
+    half_force_z: float = 1.0
+    full_x: float = 200.0  # response at infinite force before the gains, per axis (counts)
+    full_y: float = 50.0
+    full_z: float = 50.0
+    object_gain_log_sd: float = 0.0  # per-trial gain, log-normal
+    taxel_gain_log_sd: float = 0.0  # per-taxel gain, log-normal
+    ratio_y_log_sd: float = 0.0  # per-taxel spread of y (and z) about x, log-normal with mean 1
+    ratio_z_log_sd: float = 0.0
+    shear_counts_per_n: float = 0.0  # y/z counts per N of per-taxel shear
+    noise_x: float = 0.0  # white noise per reading (counts)
+    noise_y: float = 0.0
+    noise_z: float = 0.0
+    dead_x: float = 0.0  # share of channels dead (reading 0) per trial
+    dead_y: float = 0.0
+    dead_z: float = 0.0
+    relax_per_s: float = 0.0  # relative fall of a held load's reading per second (elastomer creep)
 
     def __post_init__(self) -> None:
         check_number_fields(self, low=0.0)
-        for name in ("gain_spread", "dead_channel_prob", "stuck_channel_prob"):
+        for name in ("dead_x", "dead_y", "dead_z"):
             if getattr(self, name) >= 1:
-                raise ValueError(f"TactileSensorModel.{name}={getattr(self, name)!r}: expected a number below 1")
-        if self.dead_channel_prob + self.stuck_channel_prob >= 1:
-            raise ValueError("TactileSensorModel: dead_channel_prob + stuck_channel_prob must be below 1")
+                raise ValueError(f"TactileSensorModel.{name}={getattr(self, name)!r}: expected a share below 1")
+        for name in ("half_force_x", "half_force_y", "half_force_z"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"TactileSensorModel.{name} must be > 0")
 
     @classmethod
     def ideal(cls) -> "TactileSensorModel":
-        """The undistorted force readout (every effect off)."""
-        return cls(**{f.name: 0.0 for f in fields(cls)})
+        """No noise, no gain spread, no dead channels (the fitted response curves stay)."""
+        f = cls.fitted()
+        return cls(half_force_x=f.half_force_x, half_force_y=f.half_force_y, half_force_z=f.half_force_z,
+                   full_x=f.full_x, full_y=f.full_y, full_z=f.full_z)
+
+    @classmethod
+    def from_fit(cls, fit: dict) -> "TactileSensorModel":
+        """The model of a ``fit-sensor`` result (``sensor_fit.load_fit``)."""
+        s = fit["sensor"]
+        noise, dead = s["noise_counts"], s["dead_channel_share"]
+        half, full = s["response_half_force_n"], s["response_full_counts"]
+        return cls(
+            half_force_x=half[0], half_force_y=half[1], half_force_z=half[2],
+            full_x=full[0], full_y=full[1], full_z=full[2],
+            object_gain_log_sd=s["object_gain_log_sd"], taxel_gain_log_sd=s["taxel_gain_log_sd"],
+            ratio_y_log_sd=s["ratio_y_log_sd"], ratio_z_log_sd=s["ratio_z_log_sd"],
+            shear_counts_per_n=s["lift_y_rise_counts"] / (REFERENCE_PAD_SHEAR_N / N_TAXELS),
+            noise_x=noise[0], noise_y=noise[1], noise_z=noise[2],
+            dead_x=dead[0], dead_y=dead[1], dead_z=dead[2], relax_per_s=s.get("relax_per_s", 0.0),
+        )
+
+    @classmethod
+    def fitted(cls) -> "TactileSensorModel":
+        global _FITTED
+        if _FITTED is None:
+            from graspstate.sim.sensor_fit import load_fit
+
+            _FITTED = cls.from_fit(load_fit())
+        return _FITTED
+
+
+_FITTED: TactileSensorModel | None = None
 
 
 class _SensorInstance:
-    """One pad's drawn imperfections (fixed for a trial) and the per-reading distortion."""
+    """One pad's per-trial draws (gains, ratios, dead channels) and the per-reading encoding."""
 
     def __init__(self, model: TactileSensorModel, rng: np.random.Generator):
-        shape = (TAXEL_ROWS, TAXEL_COLS, 3)
+        shape = (TAXEL_ROWS, TAXEL_COLS)
         self.model, self.rng = model, rng
-        self.gain = rng.uniform(1.0 - model.gain_spread, 1.0 + model.gain_spread, shape)
-        self.offset = rng.normal(0.0, 1.0, shape) * model.offset_n
-        self.drift = rng.normal(0.0, 1.0, shape) * model.drift_n_per_s
-        u = rng.random(shape)
-        self.dead = u < model.dead_channel_prob
-        self.stuck = (~self.dead) & (u < model.dead_channel_prob + model.stuck_channel_prob)
-        self.full_scale = np.broadcast_to(np.array(TACTILE_FULL_SCALE_N), shape)
+        self.trial_gain = float(np.exp(rng.normal(0.0, model.object_gain_log_sd)))
+        self.gain = self.trial_gain * np.exp(rng.normal(0.0, model.taxel_gain_log_sd, shape))
+        self.ratio_y = np.exp(rng.normal(-model.ratio_y_log_sd**2 / 2, model.ratio_y_log_sd, shape))
+        self.ratio_z = np.exp(rng.normal(-model.ratio_z_log_sd**2 / 2, model.ratio_z_log_sd, shape))
+        u = rng.random((*shape, 3))
+        self.dead = u < np.array([model.dead_x, model.dead_y, model.dead_z])
+        self.noise = np.array([model.noise_x, model.noise_y, model.noise_z])
+        self._loaded_since: float | None = None
 
-    def _finish(self, reading: np.ndarray) -> np.ndarray:
+    def counts(self, forces: np.ndarray) -> np.ndarray:
+        """Noise-free encoded reading (counts, before clipping) of true forces [4, 4, 3] (N)."""
         m = self.model
-        if m.saturation_n > 0:
-            reading[..., 2] = np.minimum(reading[..., 2], m.saturation_n)
-        if m.shear_saturation_n > 0:
-            reading[..., :2] = np.clip(reading[..., :2], -m.shear_saturation_n, m.shear_saturation_n)
+        normal = np.maximum(forces[..., 2], 0.0)[..., None]
+        half = np.array([m.half_force_x, m.half_force_y, m.half_force_z]) / N_TAXELS
+        full = np.array([m.full_x, m.full_y, m.full_z])
+        out = full * self.gain[..., None] * normal / (normal + half)
+        out[..., 1] *= self.ratio_y
+        out[..., 2] *= self.ratio_z
+        out[..., 1] += m.shear_counts_per_n * self.gain * np.abs(forces[..., 1])
+        out[..., 2] += m.shear_counts_per_n * self.gain * np.abs(forces[..., 0])
+        return out
+
+    def apply(self, forces: np.ndarray, time_s: float = 0.0) -> np.ndarray:
+        """True taxel forces [4, 4, 3] (N) -> the reading in counts, float [4, 4, 3], within 0-255."""
+        forces = np.asarray(forces, dtype=np.float64)
+        reading = self.counts(forces)
+        if self.model.relax_per_s > 0:  # creep since the load came on (reset when it goes)
+            loaded = forces[..., 2].sum() > 0.05
+            self._loaded_since = (self._loaded_since if self._loaded_since is not None else time_s) if loaded else None
+            if loaded:
+                reading *= max(0.0, 1.0 - self.model.relax_per_s * (time_s - self._loaded_since))
+        if self.noise.any():
+            reading = reading + self.rng.normal(0.0, 1.0, reading.shape) * self.noise
+        reading = np.clip(reading, 0.0, FULL_SCALE_COUNTS)
         reading[self.dead] = 0.0
-        reading[self.stuck] = self.full_scale[self.stuck]
         return reading
-
-    def idle(self, time_s: float) -> np.ndarray:
-        """The noise-free reading of an unloaded pad at ``time_s`` (offset + drift, dead/stuck channels)."""
-        return self._finish(self.offset + self.drift * time_s)
-
-    def apply(self, forces: np.ndarray, time_s: float) -> np.ndarray:
-        """True taxel forces [4, 4, 3] (N) -> what the sensor reports at ``time_s``."""
-        m = self.model
-        coupled = forces
-        if m.crosstalk > 0:
-            padded = np.pad(forces, ((1, 1), (1, 1), (0, 0)))
-            neighbours = padded[:-2, 1:-1] + padded[2:, 1:-1] + padded[1:-1, :-2] + padded[1:-1, 2:]
-            coupled = forces + m.crosstalk * neighbours
-        reading = self.gain * coupled + self.offset + self.drift * time_s
-        if m.noise_n > 0:
-            reading = reading + self.rng.normal(0.0, m.noise_n, reading.shape)
-        return self._finish(reading)
 
 
 class TaxelPad:
     """Bins the contact forces on one pad geom into a [4, 4, 3] array (shear x, shear y, normal) in N.
 
     Row 0 is the top row of the pad, column 0 the -y edge; taxels are numbered row by row.
-    :meth:`read` reports through ``sensor`` (the ideal readout when None); the undistorted forces
+    :meth:`read` reports through ``sensor`` (the fitted model when None); the undistorted forces
     of the last reading stay in ``last_true`` (the ground truth, e.g. the state's normal force).
     """
 
@@ -139,13 +182,14 @@ class TaxelPad:
         self._centres_u = -half_w + pitch_u * (np.arange(TAXEL_COLS) + 0.5)
         self._centres_v = half_h - pitch_v * (np.arange(TAXEL_ROWS) + 0.5)  # row 0 at the top
         self._sigma = SPREAD_SIGMA_TAXELS * 0.5 * (pitch_u + pitch_v)
+        self._pitch = (pitch_u, pitch_v)
         self.rng = rng if rng is not None else np.random.default_rng(0)
-        self.sensor = _SensorInstance(sensor if sensor is not None else TactileSensorModel.ideal(), self.rng)
+        self.sensor = _SensorInstance(sensor if sensor is not None else TactileSensorModel.fitted(), self.rng)
         self.last_true = np.zeros((TAXEL_ROWS, TAXEL_COLS, 3), dtype=np.float32)
         self._f6 = np.zeros(6)
 
-    def contact_forces(self, data: mujoco.MjData) -> list[tuple[np.ndarray, np.ndarray]]:
-        """(pad-local position, pad-local force on the pad) for every contact touching the pad."""
+    def contact_forces(self, data: mujoco.MjData) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """(pad-local position, pad-local force on the pad, signed distance) for every contact on the pad."""
         rot = data.geom_xmat[self.geom_id].reshape(3, 3)
         centre = data.geom_xpos[self.geom_id]
         out = []
@@ -156,36 +200,66 @@ class TaxelPad:
             mujoco.mj_contactForce(self.model, data, i, self._f6)
             on_geom2 = c.frame.reshape(3, 3).T @ self._f6[:3]  # world frame, acting on geom2
             on_pad = on_geom2 if c.geom[1] == self.geom_id else -on_geom2
-            out.append((rot.T @ (c.pos - centre), rot.T @ on_pad))
+            out.append((rot.T @ (c.pos - centre), rot.T @ on_pad, float(c.dist)))
         return out
 
     def true_forces(self, data: mujoco.MjData) -> np.ndarray:
-        """The undistorted contact forces now: float64 [4, 4, 3] = (shear x, shear y, normal), in N."""
+        """The undistorted contact forces now: float64 [4, 4, 3] = (shear x, shear y, normal), in N.
+
+        The pad's total contact force (exact, from the solver) is shared over the taxels as an
+        elastomer cover presses back: in proportion to the local indentation, over the part of each
+        taxel the object's face covers. The solver's own split between the few flex vertices
+        touching the pad is statically indeterminate and flickers from step to step, so it is not
+        used: the load is shared by the coverage, from the extent of the object's vertices facing
+        the pad (so a pad sliding off the object's top loses load row by row).
+        """
         forces = np.zeros((TAXEL_ROWS, TAXEL_COLS, 3))
-        for pos, f in self.contact_forces(data):
-            du = (self._centres_u - pos[1]) ** 2
-            dv = (self._centres_v - pos[2]) ** 2
-            w = np.exp(-(dv[:, None] + du[None, :]) / (2 * self._sigma**2))
-            w /= w.sum()
-            # normal: the object pushes the pad outwards, i.e. against its inward axis
-            forces += w[..., None] * np.array([f[1], f[2], -self.inward * f[0]])
+        contacts = self.contact_forces(data)
+        if not contacts:
+            return forces
+        total = np.sum([f for _, f, _ in contacts], axis=0)
+        # normal: the object pushes the pad outwards, i.e. against its inward axis
+        load = np.array([total[1], total[2], -self.inward * total[0]])
+        forces += load * self._shares(data, contacts)[..., None]
         return forces
 
+    def _shares(self, data: mujoco.MjData, contacts) -> np.ndarray:
+        """Each taxel's share of the pad's load [4, 4] (sums to 1)."""
+        pos = np.array([c[0] for c in contacts])
+        depth = np.array([max(-c[2], 0.0) for c in contacts])
+        cu, cv = np.meshgrid(self._centres_u, self._centres_v)  # [rows, cols]
+        # a face tilt fitted through the few contact depths flickers with the solver's noise, so
+        # the indentation is taken as even over the covered part; the pad's taxel gains (fitted
+        # spread) make the pattern uneven, as on the real pad
+        indent = np.ones(cu.shape)
+        rot = data.geom_xmat[self.geom_id].reshape(3, 3)
+        local = (data.flexvert_xpos - data.geom_xpos[self.geom_id]) @ rot  # [V, 3] pad frame
+        near = np.abs(local[:, 0] * self.inward - PAD_HALF_MM[0] / 1000.0) < 0.015
+        verts = local[near] if near.sum() >= 2 else local
+        cover = (_overlap(self._centres_u, self._pitch[0], verts[:, 1].min(), verts[:, 1].max())[None, :]
+                 * _overlap(self._centres_v, self._pitch[1], verts[:, 2].min(), verts[:, 2].max())[:, None])
+        weight = cover * indent
+        if weight.sum() <= 1e-9:  # touching at the very rim: fall back to the contact points
+            weight = np.zeros(cu.shape)
+            for (p, _, _), d in zip(contacts, depth + 1e-6):
+                weight += d * np.exp(-((cu - p[1]) ** 2 + (cv - p[2]) ** 2) / (2 * self._sigma**2))
+        return weight / weight.sum()
+
     def read(self, data: mujoco.MjData) -> np.ndarray:
-        """The sensor's reading now: float32 [4, 4, 3] = (shear x, shear y, normal) per taxel, in N."""
+        """The sensor's reading now: float32 [4, 4, 3] counts (x normal load, y, z), see the module."""
         forces = self.true_forces(data)
         self.last_true = forces.astype(np.float32)
         return self.sensor.apply(forces, float(data.time)).astype(np.float32)
 
 
-def tactile_to_image(forces: np.ndarray) -> np.ndarray:
-    """Taxel forces [..., 4, 4, 3] (N) -> the GSA tactile pixels (uint8, R, G, B = x, y, z)."""
-    return tactile_to_pixels(forces, TACTILE_FULL_SCALE_N)
+def _overlap(centres: np.ndarray, pitch: float, lo: float, hi: float) -> np.ndarray:
+    """Share of each taxel cell (centre +- pitch / 2) inside [lo, hi]."""
+    return np.clip((np.minimum(centres + pitch / 2, hi) - np.maximum(centres - pitch / 2, lo)) / pitch, 0.0, 1.0)
 
 
-def image_to_tactile(pixels: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`tactile_to_image` (up to rounding and clipping), in N."""
-    return pixels_to_tactile(pixels, TACTILE_FULL_SCALE_N)
+def tactile_to_image(reading: np.ndarray) -> np.ndarray:
+    """Pad readings [..., 4, 4, 3] in counts -> the GSA tactile pixels (uint8, R, G, B = x, y, z)."""
+    return counts_to_pixels(reading)
 
 
 # ---------------------------------------------------------------- offscreen camera

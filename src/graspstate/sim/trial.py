@@ -1,9 +1,9 @@
 """One grasp trial on the simulated rig, and the steppable session the closed loop drives.
 
 Protocol (the paper's, DESIGN.md §5): the fingers start a few mm outside the object, close at the
-preset width with the preset force limit, squeeze, lift 20 mm at 10 mm/s, hold. The camera is
-sampled at 30 Hz and the pad at 60 Hz (half a tactile period out of phase, so every 5-frame visual
-window holds exactly 10 tactile frames). Everything goes through :class:`GraspSession`, so a
+preset width with the preset force limit, squeeze, lift 12 mm at 10 mm/s, hold briefly: ~1.5 s, as
+long as the real recordings. The camera is sampled at 30 Hz and the pad on the real pad's clock
+(~66 Hz with its fitted step jitter, :func:`tactile_schedule`). Everything goes through :class:`GraspSession`, so a
 recorded trial and a closed-loop run share one physics code path.
 
 Labels come from the physics: *sliding* if the object slips relative to the fingers by more than
@@ -20,12 +20,13 @@ import numpy as np
 
 from graspstate.config import Config
 from graspstate.data.layout import CaseName, CaseRecording
-from graspstate.domain import APPROPRIATE, CAMERA_HZ, EXCESSIVE, SLIDING, TACTILE_HZ
+from graspstate.domain import APPROPRIATE, CAMERA_HZ, EXCESSIVE, SLIDING
 from graspstate.sim.camera import check_view, draw_look, expose, nominal_look, write_textures
 from graspstate.sim.objects import ObjectSpec
 from graspstate.sim.scene import (
     MAX_WIDTH_MM, SceneVariation, build_mjcf, clamp_command, joint_to_width, width_to_joint,
 )
+from graspstate.sim.sensor_fit import load_fit
 from graspstate.sim.sensors import TactileSensorModel, TaxelPad, WristCamera, tactile_to_image
 
 # TrialConfig fields that may be negative: the camera's fixed shift from its nominal pose
@@ -33,7 +34,8 @@ SIGNED_FIELDS = frozenset({"camera_dx_mm", "camera_dy_mm", "camera_dz_mm", "came
                            "camera_fov_deg"})
 PHASES = ("approach", "close", "lift", "hold")
 # Columns of ``state_per_visual_frame`` (one row per visual frame) and of GraspState.as_row().
-_SENSOR = TactileSensorModel()  # the defaults of the tactile_* fields below
+_SENSOR = TactileSensorModel.fitted()  # the defaults of the tactile_* fields below
+_CLOCK = load_fit()["clock"]
 STATE_COLUMNS = (
     "time_ms", "phase", "state", "width_mm", "deformation_mm", "slip_mm", "slip_speed_mm_s",
     "object_lift_mm", "stage_lift_mm", "normal_force_n", "command_width_mm", "command_force_n",
@@ -41,35 +43,67 @@ STATE_COLUMNS = (
 )
 
 
+_CLOCK_FIELDS = ("tactile_hz", "tactile_step_sd_ms", "tactile_step_min_ms", "tactile_step_max_ms")
+
+
 @dataclass(frozen=True)
 class TrialConfig(Config):
     """Timing of the protocol and the labelling thresholds (loadable from YAML: ``from_yaml``)."""
 
     approach_margin_mm: float = 8.0  # fingers start this much wider than the object
-    close_start_s: float = 0.1  # idle before closing: the sensors read the empty grasp first
+    close_start_s: float = 0.02  # idle before closing: the sensors read the empty grasp first
     close_speed_mm_s: float = 120.0  # rate of the width set-point (RG2-like)
+    # the real recordings: ~1.5 s per trial (91-101 tactile rows), most of it the lift (the paper's
+    # 30-40 camera frames per trial)
     lift_start_s: float = 0.45
-    lift_mm: float = 20.0
+    lift_mm: float = 13.0
     lift_speed_mm_s: float = 10.0
-    hold_s: float = 0.2
+    hold_s: float = 0.1
+    # a recorded case starts here (the real recordings start with the grasp closed, just before
+    # the lift); the session itself, and the closed loop, run from 0
+    record_start_s: float = 0.4
+    # pad centres at this share of the object's height: above the middle, so a slipping pad runs
+    # off the top and the load falls during the lift
+    grasp_height_share: float = 0.6
+    # the object's stress relaxation (a standard linear solid): from the first touch its stiffness
+    # falls by this share with this time constant, so a width-limited (loose) grip that first
+    # carries the object loses normal force, and the object lifts partly, then slips down, as the
+    # real sliding recordings show; a force-limited grip keeps its force and squeezes a little deeper
+    relax_share: float = 0.4
+    relax_time_s: float = 0.5
     camera_hz: float = CAMERA_HZ
-    tactile_hz: float = TACTILE_HZ
+    # the tactile clock of the real pad (fitted, sim/xela_fit.yaml): mean rate and the spread and
+    # range of its steps; each step is drawn per trial and lands on the nearest physics step
+    tactile_hz: float = _CLOCK["tactile_hz"]
+    tactile_step_sd_ms: float = _CLOCK["step_ms_std"]
+    tactile_step_min_ms: float = _CLOCK["step_ms_min"]
+    tactile_step_max_ms: float = _CLOCK["step_ms_max"]
     slip_threshold_mm: float = 3.0  # relative slip that makes a trial "sliding" (15 % of the lift)
     slip_speed_threshold_mm_s: float = 4.0  # instantaneous slip speed that makes a frame "sliding"
     # appearance randomisation per trial (scene.SceneVariation): the chance of random checker
     # colours instead of the catalogue's, and the +- relative jitter of the object's depth/height
     random_colours: float = 0.0
     size_jitter: float = 0.0
-    # the taxel pad's sensor model (sensors.TactileSensorModel, same names without "tactile_")
-    tactile_noise_n: float = _SENSOR.noise_n  # white noise per reading, taxel and axis
-    tactile_offset_n: float = _SENSOR.offset_n  # per-taxel baseline offset (std)
-    tactile_gain_spread: float = _SENSOR.gain_spread  # per-taxel sensitivity 1 +- this
-    tactile_drift_n_per_s: float = _SENSOR.drift_n_per_s  # baseline drift rate (std)
-    tactile_crosstalk: float = _SENSOR.crosstalk  # share of each 4-neighbour's load picked up
-    tactile_saturation_n: float = _SENSOR.saturation_n  # normal saturation per taxel (0: none)
-    tactile_shear_saturation_n: float = _SENSOR.shear_saturation_n  # shear saturation (0: none)
-    tactile_dead_channel_prob: float = _SENSOR.dead_channel_prob  # channels reading 0
-    tactile_stuck_channel_prob: float = _SENSOR.stuck_channel_prob  # channels stuck at full scale
+    # the taxel pad's sensor model (sensors.TactileSensorModel, same names without "tactile_");
+    # the defaults are the fit shipped in sim/xela_fit.yaml (graspstate fit-sensor)
+    tactile_half_force_x: float = _SENSOR.half_force_x
+    tactile_half_force_y: float = _SENSOR.half_force_y
+    tactile_half_force_z: float = _SENSOR.half_force_z
+    tactile_full_x: float = _SENSOR.full_x
+    tactile_full_y: float = _SENSOR.full_y
+    tactile_full_z: float = _SENSOR.full_z
+    tactile_object_gain_log_sd: float = _SENSOR.object_gain_log_sd
+    tactile_taxel_gain_log_sd: float = _SENSOR.taxel_gain_log_sd
+    tactile_ratio_y_log_sd: float = _SENSOR.ratio_y_log_sd
+    tactile_ratio_z_log_sd: float = _SENSOR.ratio_z_log_sd
+    tactile_shear_counts_per_n: float = _SENSOR.shear_counts_per_n
+    tactile_noise_x: float = _SENSOR.noise_x
+    tactile_noise_y: float = _SENSOR.noise_y
+    tactile_noise_z: float = _SENSOR.noise_z
+    tactile_dead_x: float = _SENSOR.dead_x
+    tactile_dead_y: float = _SENSOR.dead_y
+    tactile_dead_z: float = _SENSOR.dead_z
+    tactile_relax_per_s: float = _SENSOR.relax_per_s
     time_base_ms: float = 1.5645566e12  # epoch-ms style time stamps start here (a real-data era)
     # the wrist camera and the scene's look (sim/camera.py; ranges in sim/camera.yaml); visual only,
     # drawn from a stream of their own, so they never change a trial's physics or tactile readings
@@ -102,6 +136,12 @@ class TrialConfig(Config):
                 raise ValueError(f"TrialConfig.{name} must be > 0")
         if self.lift_start_s <= self.close_start_s:
             raise ValueError("TrialConfig.lift_start_s must come after close_start_s")
+        if self.relax_share >= 1 or self.relax_time_s <= 0:
+            raise ValueError("TrialConfig.relax_share must be below 1 and relax_time_s > 0")
+        if not 0.2 <= self.grasp_height_share <= 0.8:
+            raise ValueError("TrialConfig.grasp_height_share must be in [0.2, 0.8] (a share of the object's height)")
+        if self.record_start_s >= self.duration_s:
+            raise ValueError("TrialConfig.record_start_s must come before the end of the trial")
         if self.random_colours > 1 or self.size_jitter >= 0.5:
             raise ValueError("TrialConfig.random_colours must be in [0, 1] and size_jitter in [0, 0.5)")
         if self.tactile_hz < self.camera_hz:
@@ -115,7 +155,7 @@ class TrialConfig(Config):
         """The taxel pad's sensor model from the ``tactile_*`` fields."""
         prefix = "tactile_"
         return TactileSensorModel(**{f.name[len(prefix):]: getattr(self, f.name) for f in fields(self)
-                                     if f.name.startswith(prefix) and f.name != "tactile_hz"})
+                                     if f.name.startswith(prefix) and f.name not in _CLOCK_FIELDS})
 
     @property
     def lift_end_s(self) -> float:
@@ -154,9 +194,10 @@ class Tick:
 
     frame: np.ndarray | None
     time_ms: float
-    tactile: np.ndarray  # float32 [n, 4, 4, 3] N (shear x, shear y, normal)
+    tactile: np.ndarray  # float32 [n, 4, 4, 3] pad readings in counts (x normal load, y, z; sensors.py)
     tactile_times_ms: np.ndarray  # float64 [n]
     state: GraspState
+    tactile_forces: np.ndarray | None = None  # float32 [n, 4, 4, 3] true forces, N (shear x, shear y, normal)
 
 
 @dataclass(frozen=True)
@@ -177,6 +218,23 @@ class TrialOutcome:
 
     def as_dict(self) -> dict:
         return {**asdict(self), "damaged": self.damaged}
+
+
+def tactile_schedule(config: TrialConfig, dt_ms: float, last_step: int, rng: np.random.Generator) -> np.ndarray:
+    """Physics steps at which the pad is read: steps of ``1000 / tactile_hz`` ms with the fitted
+    jitter (normal, clipped to the fitted range), starting half a step in, each on the nearest
+    physics step and never two on one step, up to ``last_step``."""
+    period = 1000.0 / config.tactile_hz
+    n = int(last_step * dt_ms / period) + 4
+    lo = max(config.tactile_step_min_ms, dt_ms)
+    hi = max(config.tactile_step_max_ms, lo)
+    steps = np.clip(rng.normal(period, config.tactile_step_sd_ms, n), lo, hi) if config.tactile_step_sd_ms > 0 \
+        else np.full(n, period)
+    times = 0.5 * period + np.concatenate([[0.0], np.cumsum(steps[:-1])])
+    idx = np.rint(times / dt_ms).astype(int)
+    k = np.arange(len(idx))
+    idx = np.maximum.accumulate(idx - k) + k  # strictly increasing
+    return idx[idx <= last_step]
 
 
 def label_from_physics(max_slip_mm: float, peak_deformation_mm: float, damage_limit_mm: float,
@@ -209,7 +267,8 @@ class GraspSession:
         # the look (camera pose, lights, clutter, textures) has its own stream: physics unchanged
         self.look = draw_look(config, self.seed) if render else nominal_look()
         self.model = mujoco.MjModel.from_xml_string(
-            build_mjcf(spec, self.variation, image_size, start_gap_mm=self._start_gap, look=self.look))
+            build_mjcf(spec, self.variation, image_size, start_gap_mm=self._start_gap, look=self.look,
+                       grasp_share=config.grasp_height_share))
         if render:
             write_textures(self.model, self.look)
         self.data = mujoco.MjData(self.model)
@@ -234,9 +293,8 @@ class GraspSession:
         self._total_steps = int(round(duration * 1000.0 / dt_ms))
         n_cam = int(np.floor(duration * config.camera_hz + 1e-9)) + 1
         self._camera_steps = np.rint(np.arange(n_cam) * 1000.0 / config.camera_hz / dt_ms).astype(int)
-        tac_t = (np.arange(int(duration * config.tactile_hz) + 1) + 0.5) * 1000.0 / config.tactile_hz
-        tac = np.rint(tac_t / dt_ms).astype(int)
-        self._tactile_steps = tac[tac <= self._camera_steps[-1]]
+        self._tactile_steps = tactile_schedule(config, dt_ms, int(self._camera_steps[-1]),
+                                               np.random.default_rng([self.seed, 66]))
         self._next_camera = 0
         self._next_tactile = 0
         self._step = 0
@@ -256,6 +314,8 @@ class GraspSession:
         self.max_slip_mm = 0.0
         self.peak_deformation_mm = 0.0
         self._last_state: GraspState | None = None
+        self._base_stiffness = m.flex_stiffness.copy()
+        self._touch_time: float | None = None
 
     # ------------------------------------------------------------------ commands
     def start_lift(self, dz_mm: float | None = None, speed_mm_s: float | None = None,
@@ -353,6 +413,19 @@ class GraspSession:
         self.data.ctrl[self._act["finger_left"]] = q
         self.data.ctrl[self._act["finger_right"]] = q
         self.data.ctrl[self._act["lift"]] = self._lift_setpoint_mm() / 1000.0
+        self._relax(t)
+
+    def _relax(self, t: float) -> None:
+        """The object's stiffness now: relaxing from the first pad contact on (see ``relax_share``)."""
+        c = self.config
+        if c.relax_share <= 0:
+            return
+        if self._touch_time is None:
+            if not self._touching(self.pad.geom_id):
+                return
+            self._touch_time = t
+        factor = 1.0 - c.relax_share * (1.0 - np.exp(-(t - self._touch_time) / c.relax_time_s))
+        self.model.flex_stiffness[:] = self._base_stiffness * factor
 
     def _track(self) -> None:
         """Slip and deformation bookkeeping (called at every sensor sample)."""
@@ -395,11 +468,12 @@ class GraspSession:
         if self.done:
             raise RuntimeError("the session is done: no camera ticks left")
         target = self._camera_steps[self._next_camera]
-        readings, times = [], []
+        readings, times, true = [], [], []
         while True:
             while self._next_tactile < len(self._tactile_steps) and self._tactile_steps[self._next_tactile] == self._step:
                 self._track()
                 readings.append(self.pad.read(self.data))
+                true.append(self.pad.last_true)
                 times.append(self.config.time_base_ms + self._step * self._dt_ms)
                 self._next_tactile += 1
             if self._step >= target:
@@ -414,7 +488,8 @@ class GraspSession:
         self._next_camera += 1
         self._last_state = self._state(float(self.pad.last_true[..., 2].sum()))
         tactile = np.stack(readings) if readings else np.zeros((0, 4, 4, 3), np.float32)
-        return Tick(frame, self._last_state.time_ms, tactile, np.asarray(times, np.float64), self._last_state)
+        forces = np.stack(true) if true else np.zeros((0, 4, 4, 3), np.float32)
+        return Tick(frame, self._last_state.time_ms, tactile, np.asarray(times, np.float64), self._last_state, forces)
 
     @property
     def state(self) -> GraspState | None:
@@ -470,13 +545,17 @@ def run_trial(spec: ObjectSpec, width_mm: float, force_n: float, seed: int = 0, 
 
     With ``render=False`` no frames are made and ``recording`` is None (used for calibration).
     """
-    frames, vtimes, tactile, ttimes, states = [], [], [], [], []
+    frames, vtimes, tactile, ttimes, states, true = [], [], [], [], [], []
+    record_from_ms = config.time_base_ms + 1000.0 * config.record_start_s
     with GraspSession(spec, width_mm, force_n, seed, image_size, config, render) as session:
         while not session.done:
             tick = session.step_camera_tick()
+            if tick.time_ms < record_from_ms:  # before the recording starts: physics only
+                continue
             frames.append(tick.frame)
             vtimes.append(tick.time_ms)
             tactile.extend(tick.tactile)
+            true.extend(tick.tactile_forces)
             ttimes.extend(tick.tactile_times_ms)
             states.append(tick.state)
         outcome = session.outcome()
@@ -484,11 +563,10 @@ def run_trial(spec: ObjectSpec, width_mm: float, force_n: float, seed: int = 0, 
         pose = session.look.pose.as_row()
     recording = None
     if render:
-        forces = np.stack(tactile).astype(np.float32)
         recording = CaseRecording(
             visual=np.stack(frames), visual_times=np.asarray(vtimes, np.float64),
-            tactile=tactile_to_image(forces), tactile_times=np.asarray(ttimes, np.float64),
-            extras={"tactile_forces": forces,
+            tactile=tactile_to_image(np.stack(tactile)), tactile_times=np.asarray(ttimes, np.float64),
+            extras={"tactile_forces": np.stack(true).astype(np.float32),
                     "state_per_visual_frame": np.stack([s.as_row() for s in states]),
                     "camera_pose": pose},
         )

@@ -22,6 +22,7 @@ import yaml
 
 from graspstate.config import Config, ConfigError, option
 from graspstate.data.dataset import VisualAugment
+from graspstate.data.normalize import TACTILE_NORMS
 from graspstate.data.windows import INTERVAL_MODES, START_OFFSET_PRESETS, WindowSpec
 
 __all__ = ["PRESETS", "ConfigError", "TrainConfig"]
@@ -74,6 +75,9 @@ class TrainConfig(Config):
     data_fraction: float = option(1.0, "fraction of each split's windows used (stratified by class)", gt=0, max=1)
     augment: dict[str, float] | None = option(
         None, "training-time visual jitter: VisualAugment fields, {} or true for its defaults; null or false: off")
+    tactile_norm: str = option("global", "tactile input normalisation: global (the training split's per-axis "
+                               "mean/std) or window (each window divided by its own load level; "
+                               "docs/training.md)", choices=TACTILE_NORMS)
     # optimisation
     epochs: int = option(30, "maximum number of epochs", min=1)
     batch_size: int | None = option(None, "windows per batch", min=1)

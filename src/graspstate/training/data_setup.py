@@ -75,6 +75,26 @@ def build_run_data(config: TrainConfig, run_dir: Path | str | None = None, progr
             raise DatasetError(f"{root}: {err}") from None
     train, val, test, stats = build_datasets(root, split, config.window_spec(),
                                              config.image_size, config.cache_dir, stats=stats, progress=progress,
-                                             start_offsets=config.start_offset)
+                                             start_offsets=config.start_offset, tactile_norm=config.tactile_norm,
+                                             load_visual=uses_visual(config))
+    check_modalities(config, train, root)
     subsets = [stratified_fraction(ds, config.data_fraction, config.split_seed + i) for i, ds in enumerate((train, val, test))]
     return RunData(*subsets, split=split, stats=stats)
+
+
+def check_modalities(config: TrainConfig, dataset, root: Path | str) -> None:
+    """Refuse (before anything is written) a model that needs the camera on a tactile-only dataset."""
+    from graspstate.models.registry import build_config
+
+    if getattr(dataset, "tactile_only", False) and uses_visual(config):
+        modality = build_config(config.model, **model_options(config)).modality
+        raise DatasetError(
+            f"{root}: a tactile-only dataset (raw-tactile CSVs, no camera stream) cannot feed {config.model} "
+            f"with modality {modality!r}; set model_config: {{modality: tactile}}")
+
+
+def uses_visual(config: TrainConfig) -> bool:
+    """Whether the run's model reads the camera (a tactile-only model skips decoding the frames)."""
+    from graspstate.models.registry import build_config
+
+    return build_config(config.model, **model_options(config)).uses_visual

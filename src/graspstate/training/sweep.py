@@ -151,6 +151,7 @@ def render_table(table: TableSpec, columns: list[dict[str, Any]], scale: SweepSc
         writer.writerow([label, *row])
     notes = [f"- {_column_head(table, c)}: ran at image size {c['image_size']}" for c in columns
              if table.field == "image_size" and c["image_size"] != c["setting"]]
+    notes += [f"- {_column_head(table, c)}: not run ({c['note']})" for c in columns if c.get("note")]
     return "\n".join(md + ([""] + notes if notes else [])) + "\n", buf.getvalue()
 
 
@@ -196,11 +197,14 @@ def sweep(base: TrainConfig, tables: list[str], out: Path | str, scale: SweepSca
     if unknown:
         raise ConfigError(f"--table: unknown table {unknown[0]!r}; expected one of {', '.join(TABLES)}, all")
     out = Path(out)
+    tactile_only = dataset_is_tactile_only(base.data)
     columns_of = {name: [(index, setting, setting_config(base, TABLES[name], setting, scale))
                          for index, setting in enumerate(TABLES[name].settings)] for name in names}
+    skipped = {(name, setting) for name in names for _, setting, _ in columns_of[name]
+               if TABLES[name].field == "modality" and setting != "tactile" and tactile_only}
     results: dict[Path, dict[str, Any]] = {}
     jobs = [(config, (out / name / str(setting)).resolve(), train_fn)
-            for name in names for _, setting, config in columns_of[name]]
+            for name in names for _, setting, config in columns_of[name] if (name, setting) not in skipped]
     if executor == "ray":  # every column at once; the cluster runs as many as its resources allow
         results = dict(ray_map(_run_setting_job, jobs, num_cpus=task_cpus, num_gpus=task_gpus, address=address))
     written: dict[str, Path] = {}
@@ -209,6 +213,12 @@ def sweep(base: TrainConfig, tables: list[str], out: Path | str, scale: SweepSca
         table = TABLES[name]
         columns = []
         for index, setting, config in columns_of[name]:
+            if (name, setting) in skipped:
+                # a raw-tactile CSV tree has no camera stream: only the tactile column can run
+                columns.append({"setting": setting, "index": index, "image_size": config.image_size,
+                                "precision": None, "recall": None, "f1": None, "size": None,
+                                "note": "no camera stream in this dataset"})
+                continue
             run_dir = out / name / str(setting)
             result = results.get(run_dir.resolve()) or run_setting(config, run_dir, train_fn, progress)
             test = result["test"]
@@ -224,3 +234,14 @@ def sweep(base: TrainConfig, tables: list[str], out: Path | str, scale: SweepSca
         summary_md.append(md)
     ckpt.atomic_write_text(out / "sweep.md", "\n".join(summary_md))
     return written
+
+
+def dataset_is_tactile_only(root) -> bool:
+    """Whether the dataset root holds raw-tactile CSV cases without a camera stream."""
+    from graspstate.data.layout import list_cases
+    from graspstate.data.sources import is_tactile_only
+
+    if root is None:
+        return False
+    refs = list_cases(root)
+    return bool(refs) and is_tactile_only(refs[0])

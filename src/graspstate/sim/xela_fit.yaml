@@ -1,0 +1,107 @@
+# Fitted by `graspstate fit-sensor` (graspstate.sim.sensor_fit) from real raw-tactile CSVs;
+# regenerate with the same command rather than editing by hand.
+source:
+  root: ../shared/data/gsa-tactile-raw-3obj
+  cases: 18
+  objects:
+  - appbox
+  - bingho
+  - cokele
+clock:
+  tactile_hz: 65.9243
+  step_ms_mean: 15.1689
+  step_ms_std: 0.5819
+  step_ms_min: 11.0
+  step_ms_max: 18.0
+  rows_min: 91
+  rows_max: 101
+  duration_s_mean: 1.4368
+encoding:
+  normal_axis: x
+  floor_counts: 0
+  full_scale_counts: 255
+sensor:
+  noise_counts:
+  - 2.557
+  - 2.1494
+  - 2.8964
+  dead_channel_share:
+  - 0.0
+  - 0.1215
+  - 0.1528
+  response_half_force_n:
+  - 1.1821
+  - 5.7474
+  - 3.0858
+  response_full_counts:
+  - 207.0647
+  - 108.6156
+  - 93.0479
+  object_gain_log_sd: 0.1514
+  taxel_gain_log_sd: 0.533
+  ratio_y_log_sd: 1.4018
+  ratio_z_log_sd: 1.3145
+  lift_y_rise_counts: 11.3514
+  relax_per_s: 0.0211
+object_response_counts:
+  x:
+    appbox: 174.7155
+    bingho: 233.6569
+    cokele: 217.4744
+  y:
+    appbox: 77.9843
+    bingho: 130.0305
+    cokele: 126.3641
+  z:
+    appbox: 52.4717
+    bingho: 150.5309
+    cokele: 101.9924
+labels:
+  sliding:
+    mean:
+    - 0.2251
+    - 0.0746
+    - 0.0799
+    x_early: 0.2556
+    x_late: 0.2179
+    zero_channels: 5.1667
+    zero_share: 0.2693
+    saturated_share: 0.0087
+    x_taxel_std: 0.2098
+    step_noise_counts:
+    - 2.9659
+    - 2.3446
+    - 1.9383
+    cases: 6
+  appropriate:
+    mean:
+    - 0.6203
+    - 0.1799
+    - 0.2181
+    x_early: 0.6345
+    x_late: 0.6158
+    zero_channels: 6.3333
+    zero_share: 0.1794
+    saturated_share: 0.0493
+    x_taxel_std: 0.2699
+    step_noise_counts:
+    - 2.4956
+    - 3.4226
+    - 2.2624
+    cases: 6
+  excessive:
+    mean:
+    - 0.8003
+    - 0.3662
+    - 0.4144
+    x_early: 0.8065
+    x_late: 0.7985
+    zero_channels: 4.8333
+    zero_share: 0.108
+    saturated_share: 0.1558
+    x_taxel_std: 0.1822
+    step_noise_counts:
+    - 1.6858
+    - 2.7942
+    - 2.2041
+    cases: 6
