@@ -10,9 +10,10 @@ import yaml
 
 from graspstate.cli import main
 from graspstate.app.demo import DemoConfig, choose_objects, run_demo, simulate_cached
+from tests.conftest import shared_dir
 
 TINY = dict(train_objects=2, val_objects=1, held_out=("tofu_box",), trials_per_object=3, image_size=16, workers=1,
-            trial={"lift_mm": 6.0, "hold_s": 0.1}, model_width=4, epochs=1, batch_size=32,
+            trial={"lift_mm": 10.0, "hold_s": 0.05}, model_width=4, epochs=1, batch_size=32,
             controllers=("paper-corrected",), starts=("excessive",), progress=False)
 
 
@@ -38,6 +39,10 @@ def test_demo_writes_one_report_with_every_section(demo, capsys):
         assert (report.parent / png).read_bytes()[:4] == b"\x89PNG", png
     assert {"dataset.png", "modalities.png", "success.png", "confusion_fusion.png",
             "control_tofu_box_excessive.png"} <= {p.name for p in report.parent.glob("*.png")}
+    if shared_dir() is not None:  # the sim-trained tactile-only model scored on the real recordings
+        assert "### Sim-to-real: the tactile-only model" in text
+        for obj in ("appbox", "bingho", "cokele"):
+            assert re.search(rf"\| real {obj} \| \d+ \| \d+\.\d \| \d+\.\d \|", text), obj
 
 
 def test_a_second_run_reuses_the_dataset_and_the_trained_runs(demo, capsys):
@@ -62,9 +67,10 @@ def test_demo_trains_with_augmentation_and_its_model_options(demo):
 
 
 def test_window_start_offset_is_the_first_lift_frame_unless_given():
-    assert DemoConfig().window_start_offset() == 14
-    assert DemoConfig(trial={"lift_start_s": 0.5}).window_start_offset() == 15  # exactly on frame 15
-    assert DemoConfig(trial={"lift_start_s": 0.5, "camera_hz": 20.0}).window_start_offset() == 10
+    # counted from the first recorded frame (record_start_s = 0.4 s: frame 12 at 30 Hz)
+    assert DemoConfig().window_start_offset() == 2  # the lift starts at 0.45 s: frame 13.5 -> 14
+    assert DemoConfig(trial={"lift_start_s": 0.5}).window_start_offset() == 3  # exactly on frame 15
+    assert DemoConfig(trial={"lift_start_s": 0.5, "camera_hz": 20.0}).window_start_offset() == 2
     assert DemoConfig(start_offset=0).window_start_offset() == 0
     for bad in (-1, 1.5, True):
         with pytest.raises(ValueError, match="start_offset: expected an integer >= 0 or null"):

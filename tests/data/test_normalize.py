@@ -45,5 +45,13 @@ def test_validation_and_json_round_trip(tmp_path):
     (tmp_path / "s.json").write_text('{"visual_mean": [0, 0, 0]}')
     with pytest.raises(ValueError, match="s.json: missing field"):
         ChannelStats.load(tmp_path / "s.json")
-    with pytest.raises(ValueError, match="no visual frames"):
+    with pytest.raises(ValueError, match="no tactile frames"):
         compute_stats([])
+    tactile_only = compute_stats([(np.zeros((3, 0, 0, 0), np.uint8), np.full((3, 2, 4, 4), 51, np.uint8))])
+    assert tactile_only.visual_mean == (0.0, 0.0, 0.0) and tactile_only.tactile_mean[0] == pytest.approx(0.2)
+    window = ChannelStats(*[(0.1, 0.1, 0.1)] * 4, tactile_norm="window")
+    assert ChannelStats.load(window.save(tmp_path / "w.json")).tactile_norm == "window"
+    frames = np.full((3, 2, 4, 4), 100, np.uint8)
+    np.testing.assert_allclose(window.tactile_window(frames), 1 / (1 + 0.02 * 255 / 100), rtol=1e-5)
+    with pytest.raises(ValueError, match="tactile_norm"):
+        ChannelStats(*[(0.1, 0.1, 0.1)] * 4, tactile_norm="object")

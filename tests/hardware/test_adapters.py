@@ -58,7 +58,7 @@ class _Sink:
 
 def test_feed_encodes_against_the_baseline_and_counts_missed_messages():
     sink = _Sink()
-    feed = XelaFeed(sink, TactileEncoder(counts_per_pixel=(10.0, 10.0, 20.0), baseline_frames=2))
+    feed = XelaFeed(sink, TactileEncoder(counts_per_pixel=(20.0, 10.0, 10.0), baseline_frames=2))
     t0 = 1564556608.0
     assert feed.on_message(_message(1, BASE, t0)) == 0  # baseline
     assert feed.on_message(_message(2, BASE, t0 + 0.016)) == 0
@@ -67,7 +67,7 @@ def test_feed_encodes_against_the_baseline_and_counts_missed_messages():
     assert feed.on_message(_message(6, pressed, t0 + 0.066, sensor="2")) == 0  # another sensor
     frame, t = sink.frames[0]
     assert frame.shape == (4, 4, 3) and frame.dtype == np.uint8
-    assert tuple(frame[0, 0]) == (138, 123, 100)  # 128 + 100/10, 128 - 50/10, 0 + 2000/20
+    assert tuple(frame[0, 0]) == (100, 10, 5)  # |2000| / 20 (normal z on R), |100| / 10, |-50| / 10
     assert t == pytest.approx((t0 + 0.05) * 1000.0)
     assert feed.missed == 2
 
@@ -152,8 +152,13 @@ def test_feed_drives_a_real_assessor():
 def test_encoder_and_simulator_share_one_tactile_encoding():
     from graspstate.sim.sensors import tactile_to_image
 
-    # one count = 1 mN with the simulator's full scale: the live pad writes the simulator's pixels
-    encoder = TactileEncoder(counts_per_pixel=(1000.0 / 127, 1000.0 / 127, 6000.0 / 255), baseline_frames=1)
+    # the live pad writes the real recordings' encoding, like the simulator: magnitudes from 0,
+    # the normal load (raw z) on R, one pixel step per counts_per_pixel counts
+    encoder = TactileEncoder(counts_per_pixel=(4.0, 2.0, 2.0), baseline_frames=1)
     assert encoder.encode(np.zeros(48)) is None
-    forces = np.random.default_rng(0).uniform([-1.2, -1.2, -0.5], [1.2, 1.2, 7.0], (4, 4, 3))
-    assert np.array_equal(encoder.encode(np.rint(1000 * forces).reshape(16, 3)), tactile_to_image(np.rint(1000 * forces) / 1000))
+    counts = np.random.default_rng(0).uniform([-300, -300, 0], [300, 300, 1500], (16, 3))
+    expected = tactile_to_image((np.abs(counts)[:, [2, 0, 1]] / [4.0, 2.0, 2.0]).reshape(4, 4, 3))
+    assert np.array_equal(encoder.encode(counts), expected)
+    assert encoder.encode(np.zeros(48)).max() == 0  # the unloaded pad reads 0 on every axis
+    with pytest.raises(ValueError, match="axes"):
+        TactileEncoder(axes=(0, 0, 1))

@@ -32,17 +32,17 @@ def test_output_round_trips_through_read_case(generated, catalogue):
     cfg = TrialConfig()
     for ref in refs:
         rec = read_case(ref.path)
-        assert rec.visual.shape == (int(cfg.duration_s * cfg.camera_hz) + 1, 16, 16, 3)
+        first = int(np.ceil(cfg.record_start_s * cfg.camera_hz - 1e-9))  # recorded from just before the lift
+        assert rec.visual.shape == (int(cfg.duration_s * cfg.camera_hz) + 1 - first, 16, 16, 3)
         assert not rec.nominal_times
         assert np.all(np.diff(rec.visual_times) > 0) and np.all(np.diff(rec.tactile_times) > 0)
         forces = rec.extras["tactile_forces"]
         assert forces.shape == (len(rec.tactile), 4, 4, 3) and forces.dtype == np.float32
-        # the tactile JPG is the fixed scaling of the float forces up to JPEG loss; layout's JPEGs use
-        # 4:2:0 chroma subsampling, which keeps 2x2-block means but blurs single taxels
-        blocks = lambda a: a.astype(float).reshape(len(a), 2, 2, 2, 2, 3).mean(axis=(2, 4))  # noqa: E731
-        got, expected = blocks(rec.tactile), blocks(tactile_to_image(forces))
-        assert np.corrcoef(got.ravel(), expected.ravel())[0, 1] > 0.98
-        assert np.abs(got - expected).mean() < 5
+        # the tactile JPG encodes the pad's reading of the true forces: x follows the normal load
+        # (quality-100 JPEGs keep every taxel within a count or two)
+        x, normal = rec.tactile[..., 0].astype(float).mean(axis=(1, 2)), forces[..., 2].sum(axis=(1, 2))
+        assert np.corrcoef(x, normal)[0, 1] > 0.8
+        assert rec.tactile.max() <= 255 and (rec.tactile == 0).any()
         assert rec.extras["state_per_visual_frame"].shape == (len(rec.visual), len(STATE_COLUMNS))
         outcome = dict(zip(OUTCOME_FIELDS, rec.extras["trial_outcome"]))
         assert int(outcome["label"]) == ref.label
@@ -127,11 +127,12 @@ def test_presets_aim_at_each_label_and_are_distinct(catalogue):
     assert len({(p.width_mm, p.force_n) for p in plans}) == 30
     assert all(3 <= p.force_n <= 40 and 0 <= p.width_mm <= 110 for p in plans)
     for p in plans:
-        if p.mechanism == "force" and p.target_label == SLIDING:
-            assert p.force_n < cal.slip_force_n
+        assert not (p.target_label == SLIDING and p.mechanism == "force")  # sliding: a loose width
         if p.target_label == EXCESSIVE:
             assert p.force_n > cal.damage_force_n and p.width_mm < spec.width_mm - spec.damage_limit_mm
-        if p.mechanism == "width":
+        if p.mechanism == "width" and p.target_label == SLIDING:
+            assert spec.width_mm - 1.5 <= p.width_mm <= spec.width_mm + 1.5  # barely closing on it
+        elif p.mechanism == "width":
             assert p.width_mm < spec.width_mm
     assert plans == plan_object(spec, cal, 30, seed=1)
     close = plan_object(spec, _calibration(10.0, 12.0), 30, seed=1)  # thresholds too close for margins

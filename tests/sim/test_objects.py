@@ -14,7 +14,10 @@ def test_catalogue_has_sixteen_objects_of_all_shapes(catalogue):
 
 def test_catalogue_thresholds_leave_room_for_three_labels(catalogue):
     for spec in catalogue.objects.values():
-        assert 3.0 < spec.estimated_slip_force_n() < spec.estimated_damage_force_n() < 40.0, spec.name
+        # light, like the real GSA objects: the RG2's least force nearly carries them (sliding
+        # comes from a loose width), and crushing them needs a force well inside the RG2's range
+        assert 1.0 < spec.estimated_slip_force_n() < 6.0, spec.name
+        assert 2 * spec.estimated_slip_force_n() < spec.estimated_damage_force_n() < 40.0, spec.name
 
 
 def _spec(**over):

@@ -79,6 +79,12 @@ class DemoConfig(Config):
         None, "visual frames skipped at the start of every case (default: up to the first frame of the lift)", min=0)
     augment: bool | dict[str, float] = option(
         True, "training-time visual jitter (TrainConfig.augment: VisualAugment fields, true: its defaults, false: off)")
+    tactile_norm: str = option("window", "tactile input normalisation of every variant (TrainConfig.tactile_norm): "
+                               "window divides each tactile window by its load level, so a model learns "
+                               "the pattern, not one object's level", choices=("global", "window"))
+    real_data: str | None = option(None, "real raw-tactile CSV recordings the tactile-only variant is also "
+                                   "scored on, per object (default: ../shared/data/gsa-tactile-raw-3obj "
+                                   "beside the repository when present; '': none)")
     # closed loop
     closed_loop_model: str = option("best-val", "modality in the closed loop, or best-val: the best validation F1")
     controllers: tuple[str, ...] = option(DEFAULT_CONTROLLERS, "controllers run against 'hold'",
@@ -184,7 +190,7 @@ def train_variant(config: DemoConfig, data: Path, held: list[str], modality: str
         "val_count": config.val_objects, "split_seed": config.seed, "epochs": config.epochs,
         "patience": config.patience, "batch_size": config.batch_size, "lr": config.lr, "seed": config.seed,
         "device": "cpu", "amp": False, "data_fraction": config.data_fraction, "augment": config.augment,
-        "start_offset": config.window_start_offset(),
+        "start_offset": config.window_start_offset(), "tactile_norm": config.tactile_norm,
         "cache_dir": str(data.parent / f"{data.name}-cache"),
     }, source="demo")
     # one folder per training setting: a finished run is reused (resume returns at once), an
@@ -196,6 +202,19 @@ def train_variant(config: DemoConfig, data: Path, held: list[str], modality: str
     evaluation = evaluate_run(run, split="test", progress=config.progress)
     return {"modality": modality, "run": str(run), "best_epoch": result.best_epoch, "best_val": result.best_val,
             "epochs_run": len(result.history), "train_seconds": seconds, "evaluation": evaluation}
+
+
+def real_data_root(config: DemoConfig) -> Path | None:
+    """The real raw-tactile recordings to score the tactile variant on (None: none)."""
+    if config.real_data == "":
+        return None
+    if config.real_data is not None:
+        root = Path(config.real_data)
+        if not root.is_dir():
+            raise ValueError(f"DemoConfig.real_data: {root} is not a folder of raw-tactile CSV cases")
+        return root
+    default = Path(__file__).resolve().parents[3].parent / "shared" / "data" / "gsa-tactile-raw-3obj"
+    return default if default.is_dir() else None
 
 
 def closed_loop_variant(config: DemoConfig, variants: list[dict]) -> tuple[dict, str]:
@@ -224,6 +243,12 @@ def run_demo(config: DemoConfig = DemoConfig()) -> Path:
         variants.append(train_variant(config, data, held, modality))
         m = variants[-1]["evaluation"]["metrics"]
         print(f"      {modality}: held-out F1 {100 * m['f1']:.1f} %, accuracy {100 * m['accuracy']:.1f} %", flush=True)
+    real = real_data_root(config)
+    tactile = next((v for v in variants if v["modality"] == "tactile"), None)
+    if real is not None and tactile is not None:
+        tactile["real"] = evaluate_run(Path(tactile["run"]), data=real, progress=config.progress, latency_repeats=3)
+        m = tactile["real"]["metrics"]
+        print(f"      tactile on the real recordings ({real}): F1 {100 * m['f1']:.1f} %", flush=True)
     chosen, reason = closed_loop_variant(config, variants)
     stages(f"closed loop with the {chosen['modality']} model on {', '.join(held)}: starts {', '.join(config.starts)}; "
            f"controllers hold, {', '.join(config.controllers)}")

@@ -131,6 +131,19 @@ def _model_section(variants: Sequence[dict], out: Path) -> list[str]:
         lines.append(f"| {ev.get('model', '')} | {v['modality']} | {_pct(m['accuracy'])} | {_pct(m['precision'])} | "
                      f"{_pct(m['recall'])} | {_pct(m['f1'])} | {cost.get('params_m', float('nan')):.3f} | "
                      f"{cost.get('latency_ms', float('nan')):.2f} | {v['best_epoch']} | {v['train_seconds']:.0f} |")
+    for v in variants:
+        real = v.get("real")
+        if real:
+            lines += ["", f"### Sim-to-real: the {v['modality']}-only model (trained on simulated data only) on real recordings", "",
+                      f"Every window of `{real['data']}` (raw-tactile CSVs of the real rig), beside the held-out "
+                      "simulated objects; chance is 33 %.", "",
+                      "| data | windows | accuracy | F1 |", "|---|---|---|---|",
+                      f"| held-out simulated objects | {v['evaluation']['metrics']['count']} | "
+                      f"{_pct(v['evaluation']['metrics']['accuracy'])} | {_pct(v['evaluation']['metrics']['f1'])} |"]
+            for obj, m in real["per_object"].items():
+                lines.append(f"| real {obj} | {m['count']} | {_pct(m['accuracy'])} | {_pct(m['f1'])} |")
+            lines.append(f"| **real, all** | {real['metrics']['count']} | {_pct(real['metrics']['accuracy'])} | "
+                         f"**{_pct(real['metrics']['f1'])}** |")
     lines += ["", f"![modality comparison]({plot_modalities(variants, out / 'modalities.png')})", "",
               "### Confusion matrices (normalised per true class)", ""]
     for v in variants:

@@ -14,13 +14,15 @@ different taxel counts (e.g. a 4x4 and a 4x6 pad): each entry is parsed with its
 only the feed that uses a sensor checks it is this rig's 4x4 pad. This module only parses and
 converts: the websocket client is :mod:`graspstate.hardware.xela_client`.
 
-The GSA layout stores a tactile frame as 4x4 RGB pixels (R, G, B = x, y, z). How the real dataset
-mapped counts to pixels is not documented, so :class:`TactileEncoder` makes the mapping explicit:
-counts minus a baseline (the unloaded pad, learnt from the first frames), encoded with the shared
-tactile pixel encoding (:func:`graspstate.domain.tactile_to_pixels`: shear centred on 128, normal
-force from 0, clipped to 0-255) at a full scale of ``counts_per_pixel`` x the pixel span, so one
-pixel step is ``counts_per_pixel`` counts. Its parameters must match how the training data were
-encoded.
+The GSA layout stores a tactile frame as 4x4 RGB pixels (R, G, B = x, y, z). The real recordings
+encode every axis as a magnitude from a zero floor, clipped to 0-255, with the normal load on the
+strongest channel (``graspstate fit-sensor``; the simulator writes the same,
+:func:`graspstate.domain.counts_to_pixels`). How the dataset's authors mapped the pad's counts to
+pixels is not documented, so :class:`TactileEncoder` makes it explicit: the magnitude of counts
+minus a baseline (the unloaded pad, learnt from the first frames), ``axes`` choosing which raw axis
+feeds R, G and B (default ``(2, 0, 1)``: the XELA's normal z on R, as the real recordings carry
+the load on x), divided by ``counts_per_pixel``. Its parameters must match how the training data
+were encoded.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from graspstate.domain import TACTILE_PIXEL_SPAN, TAXEL_GRID, TAXELS, tactile_to_pixels
+from graspstate.domain import TAXEL_GRID, TAXELS, counts_to_pixels
 
 
 class XelaMessageError(ValueError):
@@ -122,10 +124,13 @@ class TactileEncoder:
     (pad unloaded) set the baseline; until then :meth:`encode` returns None.
     """
 
-    counts_per_pixel: tuple[float, float, float] = (8.0, 8.0, 16.0)
+    counts_per_pixel: tuple[float, float, float] = (16.0, 8.0, 8.0)
     baseline_frames: int = 10
+    axes: tuple[int, int, int] = (2, 0, 1)  # raw axis (x 0, y 1, z 2) written to R, G, B
 
     def __post_init__(self) -> None:
+        if sorted(self.axes) != [0, 1, 2]:
+            raise ValueError(f"axes must be a permutation of (0, 1, 2), got {self.axes!r}")
         if len(self.counts_per_pixel) != 3 or min(self.counts_per_pixel) <= 0:
             raise ValueError(f"counts_per_pixel must be three numbers > 0, got {self.counts_per_pixel!r}")
         if self.baseline_frames < 1:
@@ -146,8 +151,8 @@ class TactileEncoder:
             self._sum += counts
             self._seen += 1
             return None
-        full_scale = np.asarray(self.counts_per_pixel) * np.asarray(TACTILE_PIXEL_SPAN)
-        return tactile_to_pixels(counts - self._sum / self._seen, full_scale).reshape(*TAXEL_GRID, 3)
+        load = np.abs(counts - self._sum / self._seen)[:, list(self.axes)]
+        return counts_to_pixels(load / np.asarray(self.counts_per_pixel)).reshape(*TAXEL_GRID, 3)
 
 
 class CounterGaps:

@@ -155,7 +155,9 @@ def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int) ->
     width_mechanism = {SLIDING: True, APPROPRIATE: lo_d < hi_d and hold_force < hi_f, EXCESSIVE: False}
     # force-limited appropriate grasps keep a margin from both thresholds, or sit midway when the
     # thresholds are too close for margins
-    appropriate_forces = (1.15 * f_slip + 0.5, 0.9 * f_dmg)
+    # (near the least force that holds, as the real appropriate recordings at the RG2's 3-6 N: so
+    # an appropriate grip is well apart from a crushing one in force, as on the real rig)
+    appropriate_forces = (1.15 * f_slip + 0.5, min(0.9 * f_dmg, 2.5 * f_slip + 2.0))
     if appropriate_forces[1] < appropriate_forces[0]:
         appropriate_forces = (0.5 * (f_slip + f_dmg),) * 2
     used: set[tuple[str, int]] = set()
@@ -182,7 +184,7 @@ def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int) ->
                 squeeze = cal.squeeze_at(force)
                 width = _between(rng, max(0.0, w0 - 1.6 * squeeze - 15.0), max(0.0, w0 - 1.3 * squeeze - 3.0))
             elif target == SLIDING:
-                width = w0 - _between(rng, -1.2, max(0.0, min(1.5, 0.8 * carry_squeeze)))
+                width = w0 - _between(rng, -1.5, max(0.0, min(1.0, 0.5 * carry_squeeze)))
             else:
                 squeeze = _between(rng, lo_d, hi_d)
                 # the finger servos are springs in series with the object: each finger stops short of

@@ -109,10 +109,18 @@ def robust_noise(counts: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
+def _live_mean(counts: np.ndarray) -> float:
+    """Mean over the channels that are not dead (not at 0 throughout) of ``counts`` [N, 16]: the
+    simulated pad applies its dead channels on top of the response, so they are not fitted into it."""
+    live = ~(counts == 0).all(axis=0)
+    return float(counts[:, live].mean()) if live.any() else 0.0
+
+
 def fit_half_force(cases: list[RealCase], axis: int = 0) -> tuple[float, dict[str, float]]:
     """``F_half`` of ``level = A_object F / (F + F_half)`` for one axis over force-limited
-    (non-sliding) cases, with ``A`` free per object; returns ``(F_half, {object: A})``."""
-    pts = [(c.object, c.force_n, max(c.counts[..., axis].mean(), 0.5)) for c in cases if c.label != 0]
+    (non-sliding) cases, with ``A`` free per object; returns ``(F_half, {object: A})``. Levels are
+    means over live channels (dead ones are modelled apart)."""
+    pts = [(c.object, c.force_n, max(_live_mean(c.counts[..., axis]), 0.5)) for c in cases if c.label != 0]
     if len({p[1] for p in pts}) < 2:
         raise ValueError("fit-sensor: need non-sliding cases at two or more grip forces to fit the response")
     objects = sorted({p[0] for p in pts})

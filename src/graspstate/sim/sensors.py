@@ -40,6 +40,7 @@ TAXEL_ROWS, TAXEL_COLS = TAXEL_GRID
 N_TAXELS = TAXELS
 FULL_SCALE_COUNTS = 255.0
 SPREAD_SIGMA_TAXELS = 0.6  # Gaussian spread of a point load, in taxel pitches
+ELASTOMER_TAU_S = 0.03  # the pad's cover follows the contact force with this time constant (chosen)
 # The y rise over a real lift (fitted, counts) is turned into counts per newton of shear with the
 # shear one pad carries for a reference object of 0.2 kg (half its weight): the real objects'
 # weights are not recorded, so this reference is the one assumption of the shear gain.
@@ -186,6 +187,8 @@ class TaxelPad:
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.sensor = _SensorInstance(sensor if sensor is not None else TactileSensorModel.fitted(), self.rng)
         self.last_true = np.zeros((TAXEL_ROWS, TAXEL_COLS, 3), dtype=np.float32)
+        self._felt: np.ndarray | None = None
+        self._felt_time = 0.0
         self._f6 = np.zeros(6)
 
     def contact_forces(self, data: mujoco.MjData) -> list[tuple[np.ndarray, np.ndarray, float]]:
@@ -246,10 +249,21 @@ class TaxelPad:
         return weight / weight.sum()
 
     def read(self, data: mujoco.MjData) -> np.ndarray:
-        """The sensor's reading now: float32 [4, 4, 3] counts (x normal load, y, z), see the module."""
+        """The sensor's reading now: float32 [4, 4, 3] counts (x normal load, y, z), see the module.
+
+        The elastomer responds with a time constant (``ELASTOMER_TAU_S``): the taxels see the
+        contact force low-passed, which also removes the solver's step-to-step contact chatter of a
+        sliding grasp (tens of counts, where the real pad's row-to-row change is ~3)."""
         forces = self.true_forces(data)
         self.last_true = forces.astype(np.float32)
-        return self.sensor.apply(forces, float(data.time)).astype(np.float32)
+        t = float(data.time)
+        if self._felt is None or t <= self._felt_time:
+            self._felt = forces
+        else:
+            alpha = 1.0 - np.exp(-(t - self._felt_time) / ELASTOMER_TAU_S)
+            self._felt = self._felt + alpha * (forces - self._felt)
+        self._felt_time = t
+        return self.sensor.apply(self._felt, t).astype(np.float32)
 
 
 def _overlap(centres: np.ndarray, pitch: float, lo: float, hi: float) -> np.ndarray:

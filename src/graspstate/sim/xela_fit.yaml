@@ -31,12 +31,12 @@ sensor:
   - 0.1528
   response_half_force_n:
   - 1.1821
-  - 5.7474
-  - 3.0858
+  - 5.1662
+  - 3.4946
   response_full_counts:
   - 207.0647
-  - 108.6156
-  - 93.0479
+  - 123.2543
+  - 117.7566
   object_gain_log_sd: 0.1514
   taxel_gain_log_sd: 0.533
   ratio_y_log_sd: 1.4018
@@ -46,16 +46,16 @@ sensor:
 object_response_counts:
   x:
     appbox: 174.7155
-    bingho: 233.6569
-    cokele: 217.4744
+    bingho: 233.6568
+    cokele: 217.4745
   y:
-    appbox: 77.9843
-    bingho: 130.0305
-    cokele: 126.3641
+    appbox: 102.0051
+    bingho: 129.9143
+    cokele: 141.2954
   z:
-    appbox: 52.4717
-    bingho: 150.5309
-    cokele: 101.9924
+    appbox: 77.9793
+    bingho: 160.1804
+    cokele: 130.7275
 labels:
   sliding:
     mean:
