@@ -86,7 +86,7 @@ def test_dataset_cache_key(demo):
     other = DemoConfig(**{**config.__dict__, "trials_per_object": 4})
     assert other.data_key(objects, held) != config.data_key(objects, held)  # another scale, another folder
     # the whole trial config is in the key: another sensor model (or new defaults) never reuses a dataset
-    noisier = DemoConfig(**{**config.__dict__, "trial": {**config.trial, "tactile_noise_n": 0.1}})
+    noisier = DemoConfig(**{**config.__dict__, "trial": {**config.trial, "tactile_noise_x": 4.0}})
     assert noisier.data_key(objects, held) != config.data_key(objects, held)
     assert config.data_key(objects, held)["trial"]["tactile_saturation_n"] == config.trial_config().tactile_saturation_n
     # the demo's appearance randomisation is on under the test's own trial overrides
