@@ -63,7 +63,8 @@ def test_demo_trains_with_augmentation_and_its_model_options(demo):
     for run in Path(config.out, "runs").iterdir():
         saved = yaml.safe_load((run / "config.yaml").read_text())
         assert saved["augment"] == {} and saved["model_config"]["modality_dropout"] == 0.4, run.name
-        assert saved["start_offset"] == 14, run.name  # lift starts at 0.45 s: camera frame 13.5 -> 14
+        assert saved["start_offset"] == 2, run.name  # lift at 0.45 s (frame 13.5 -> 14), recording from frame 12
+        assert saved["tactile_norm"] == "window", run.name
 
 
 def test_window_start_offset_is_the_first_lift_frame_unless_given():
@@ -88,7 +89,7 @@ def test_dataset_cache_key(demo):
     # the whole trial config is in the key: another sensor model (or new defaults) never reuses a dataset
     noisier = DemoConfig(**{**config.__dict__, "trial": {**config.trial, "tactile_noise_x": 4.0}})
     assert noisier.data_key(objects, held) != config.data_key(objects, held)
-    assert config.data_key(objects, held)["trial"]["tactile_saturation_n"] == config.trial_config().tactile_saturation_n
+    assert config.data_key(objects, held)["trial"]["tactile_half_force_x"] == config.trial_config().tactile_half_force_x
     # the demo's appearance randomisation is on under the test's own trial overrides
     assert config.data_key(objects, held)["trial"]["random_colours"] == 1.0
     plain = DemoConfig(**{**config.__dict__, "trial": {**config.trial, "random_colours": 0.0}})

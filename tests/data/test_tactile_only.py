@@ -38,8 +38,10 @@ def test_tactile_clock_puts_2m_tactile_frames_in_every_window():
     assert len(found) == 16 and found.skipped == 0
     np.testing.assert_array_equal(found.tactile[0], np.arange(10))
     np.testing.assert_array_equal(found.tactile[3], np.arange(6, 16))  # windows step by two frames
-    spaced = case_windows(vt, tt, WindowSpec(3, 2))
+    spaced = case_windows(vt, tt, WindowSpec(3, 2, "frame-step"))
     np.testing.assert_array_equal(spaced.tactile[0], np.arange(0, 12, 2))  # every 2nd of 2ms frames
+    stepped = case_windows(vt, tt, WindowSpec(3, 2))  # window-step: consecutive frames, every 2nd start
+    np.testing.assert_array_equal(stepped.tactile[1], np.arange(4, 10))
 
 
 def test_real_csv_tree_loads_as_a_tactile_only_dataset(real_tactile_root):

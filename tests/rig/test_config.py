@@ -17,7 +17,7 @@ def test_a_twin_file_points_every_device_at_the_twin(tmp_path):
     assert (cfg.rg2.host, cfg.rg2.port, cfg.rg2.busy_timeout_s) == ("127.0.0.1", 5020, 1.0)
     assert cfg.arm.kind == "twin" and cfg.camera.source == "http://127.0.0.1:8081/stream.mjpg"
     assert cfg.camera.stamps == "nominal" and cfg.camera.jpeg_quality is None and cfg.camera.reader == "mjpeg"
-    assert cfg.protocol.lift_mm == 6 and cfg.protocol.end_tick == 37  # (0.45 + 0.6 + 0.2) s at 30 Hz
+    assert cfg.protocol.lift_mm == 6 and cfg.protocol.end_tick == 34  # (0.45 + 0.6 + 0.1) s at 30 Hz
     assert load_twin_config(path).trial == {"lift_mm": 6}
     real = RigConfig.from_dict({"xela": {"url": "ws://10.0.0.5:5000", "encoding": "raw"}, "arm": {"host": "10.0.0.7"}})
     assert real.arm.kind == "ur" and real.camera.stamps == "receipt" and real.protocol.tick(0.45) == 14

@@ -41,8 +41,10 @@ def test_output_round_trips_through_read_case(generated, catalogue):
         # the tactile JPG encodes the pad's reading of the true forces: x follows the normal load
         # (quality-100 JPEGs keep every taxel within a count or two)
         x, normal = rec.tactile[..., 0].astype(float).mean(axis=(1, 2)), forces[..., 2].sum(axis=(1, 2))
-        assert np.corrcoef(x, normal)[0, 1] > 0.8
-        assert rec.tactile.max() <= 255 and (rec.tactile == 0).any()
+        if (normal > 1.0).any():
+            assert x[normal > 1.0].min() > 20  # a clear load reads clearly on x
+        if (normal < 0.01).any():
+            assert np.median(x[normal < 0.01]) < 15  # no load: x at the floor (up to noise and the pad's lag)
         assert rec.extras["state_per_visual_frame"].shape == (len(rec.visual), len(STATE_COLUMNS))
         outcome = dict(zip(OUTCOME_FIELDS, rec.extras["trial_outcome"]))
         assert int(outcome["label"]) == ref.label

@@ -22,7 +22,7 @@ from graspstate.rig.twin import TwinConfig
 class XelaSettings:
     url: str = "ws://127.0.0.1:5000"
     sensor: str = "1"
-    # "calibrated": the server's calibrated forces (N) -> pixels with the simulator's full scales;
+    # "calibrated": the server's calibrated values taken as GSA counts -> pixels (domain.counts_to_pixels);
     # "raw": counts minus the unloaded baseline / counts_per_pixel (hardware.xela.TactileEncoder)
     encoding: str = "calibrated"
     counts_per_pixel: tuple[float, float, float] = (8.0, 8.0, 16.0)

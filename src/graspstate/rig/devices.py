@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from graspstate.domain import GripperLimits, tactile_to_pixels
+from graspstate.domain import GripperLimits, counts_to_pixels
 from graspstate.hardware.arm import TwinArmClient, URArm
 from graspstate.hardware.camera import Camera
 from graspstate.hardware.rg2_client import RG2Client
@@ -23,8 +23,9 @@ from graspstate.rig.config import RigConfig
 class TactileDecoder:
     """XELA reading -> uint8 [4, 4, 3] pixels, or None while the raw encoder learns its baseline.
 
-    ``calibrated``: the server's forces (N) through the simulator's pixel scale
-    (:func:`graspstate.domain.tactile_to_pixels`), which is what the simulated datasets hold;
+    ``calibrated``: the server's calibrated values taken as the pad's reading in the GSA encoding
+    (:func:`graspstate.domain.counts_to_pixels`: magnitudes from 0, clipped to 0-255), which is what
+    the simulated pad reads and the datasets hold (the twin serves exactly that);
     ``raw``: counts against the unloaded baseline (:class:`~graspstate.hardware.xela.TactileEncoder`),
     whose scale must match how a real dataset was encoded.
     """
@@ -40,7 +41,7 @@ class TactileDecoder:
             raise RigError(f"XELA sensor {reading.sensor!r} sends no calibrated values; set xela.encoding: raw")
         if reading.taxels != 16:
             raise RigError(f"XELA sensor {reading.sensor!r} has {reading.taxels} taxels; this rig's pad has 16 (4x4)")
-        return tactile_to_pixels(reading.calibrated.reshape(4, 4, 3))
+        return counts_to_pixels(reading.calibrated.reshape(4, 4, 3))
 
 
 class Rig:

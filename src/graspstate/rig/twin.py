@@ -4,7 +4,8 @@ The twin steps a :class:`~graspstate.sim.trial.GraspSession` (external lift) one
 time, paced by the wall clock, and serves it as the rig's devices:
 
 - **XELA**: a websocket with the vendor server's messages; raw counts (``baseline + force x
-  counts_per_n``, hex) and ``calibrated`` forces in N, stamped with the tick's epoch time;
+  counts_per_n``, hex) and ``calibrated`` values = the simulated pad's reading (GSA counts,
+  ``sim.sensors``), stamped with the tick's epoch time;
 - **RG2**: Modbus TCP registers on unit 65: writes to 0-2 grip (control 1, or 16 with the
   fingertip offset) or stop (8); a grip while the fingers still travel (busy) is ignored, as the
   RG2 does; reads of 258/267/268/275 come from the simulated fingers;
@@ -33,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from graspstate.domain import GripperCommand, tactile_to_pixels
+from graspstate.domain import GripperCommand, counts_to_pixels
 from graspstate.hardware import rg2
 from graspstate.control.experiments import encode_jpeg
 from graspstate.rig.twin_servers import LineServer, MjpegServer, ModbusServer, XelaServer
@@ -305,7 +306,7 @@ class Twin:
         self.counters["ticks"] += 1
         if self.view is not None:
 
-            taxels = tactile_to_pixels(tick.tactile[-1]) if len(tick.tactile) else None
+            taxels = counts_to_pixels(tick.tactile[-1]) if len(tick.tactile) else None
             self.view.log_tick(publish_at, tick.frame, taxels, None, GripperCommand(s.command_width_mm, s.command_force_n),
                                s.width_mm, true_state=s.state)
 
