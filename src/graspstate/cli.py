@@ -318,7 +318,7 @@ def _simulate(args) -> int:
 def _add_fit_sensor(p: argparse.ArgumentParser) -> None:
     p.add_argument("root", help="real raw-tactile CSV tree: <root>/<object>/<case>/tactile_raw/<case>.csv")
     p.add_argument("--out", default=None, metavar="PARAMS.yaml",
-                   help="write the fitted parameters here (the simulator's is src/graspstate/sim/xela_fit.yaml)")
+                   help="write the fitted parameters here; the simulator's is src/graspstate/sim/xela_fit.yaml (default: print only)")
 
 
 @command("fit-sensor", "fit the simulated pad's sensor model and clock to real raw-tactile CSVs")
