@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import sys
 from pathlib import Path
 from typing import Callable
 
 from graspstate.config import add_config_arguments, given_arguments
+from graspstate.errors import EXIT_USER_ERROR, UserError, check_output_file, check_output_folder, describe
 
 Handler = Callable[[argparse.Namespace], int]
 _COMMANDS: list[tuple[str, str, Callable[[argparse.ArgumentParser], None], Handler]] = []
@@ -128,18 +130,14 @@ def _models(args) -> int:
     if args.paper:
         print(format_paper_sizes())
         return 0
-    try:
-        return print_models(
-            args.names,
-            repeats=args.repeats,
-            timing=not args.no_timing,
-            device=args.device,
-            threads=args.threads,
-            **_model_options(args),
-        )
-    except ValueError as exc:
-        print(f"graspstate models: {exc}", file=sys.stderr)
-        return 2
+    return print_models(
+        args.names,
+        repeats=args.repeats,
+        timing=not args.no_timing,
+        device=args.device,
+        threads=args.threads,
+        **_model_options(args),
+    )
 
 
 def _add_export(p: argparse.ArgumentParser) -> None:
@@ -157,36 +155,13 @@ def _add_export(p: argparse.ArgumentParser) -> None:
 def _export(args) -> int:
     from graspstate.models.export import export_command
 
-    try:
-        return export_command(
-            args.out, checkpoint=args.checkpoint, name=args.model, opset=args.opset, verify=not args.no_verify, **_model_options(args)
-        )
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"graspstate export: {exc}", file=sys.stderr)
-        return 2
+    check_output_file(args.out, "ONNX file")
+    return export_command(
+        args.out, checkpoint=args.checkpoint, name=args.model, opset=args.opset, verify=not args.no_verify, **_model_options(args)
+    )
 
 
 # ------------------------------------------------------------------ training: train, evaluate, sweep
-
-
-def _training_errors(fn: Handler) -> Handler:
-    """Bad configs, data and checkpoints end with one clear line (exit 2), not a traceback."""
-
-    def wrapped(args) -> int:
-        from graspstate.data.layout import DataFormatError
-        from graspstate.training.checkpoints import CheckpointMismatchError
-        from graspstate.training.config import ConfigError
-        from graspstate.training.loop import DatasetError
-
-        try:
-            return fn(args)
-        except (ConfigError, DatasetError, CheckpointMismatchError, DataFormatError, FileExistsError,
-                FileNotFoundError, ValueError) as err:  # ValueError: e.g. an unknown model name
-            print(f"graspstate {args.command}: error: {err}", file=sys.stderr)
-            return 2
-
-    wrapped.add = fn.add
-    return wrapped
 
 
 def _add_train(p: argparse.ArgumentParser) -> None:
@@ -208,11 +183,11 @@ def _train_config(args, resume: bool = False):
 
 
 @command("train", "train a model; select on validation, score test once (torchrun for several processes)")
-@_training_errors
 @arguments(_add_train)
 def _train(args) -> int:
     from graspstate.training.api import train
 
+    check_output_folder(args.out, "run folder")
     result = train(_train_config(args, args.resume), args.out, resume=args.resume, progress=not args.no_progress)
     if result.test is not None:
         t = result.test
@@ -231,7 +206,6 @@ def _add_evaluate(p: argparse.ArgumentParser) -> None:
 
 
 @command("evaluate", "score a run's best model: macro P/R/F1, per class, confusion PNG, size, FLOPs, latency")
-@_training_errors
 @arguments(_add_evaluate)
 def _evaluate(args) -> int:
     from graspstate.training.evaluate import evaluate_run
@@ -262,11 +236,11 @@ def _add_sweep(p: argparse.ArgumentParser) -> None:
 
 
 @command("sweep", "the paper's ablation Tables II-V: train every setting, tables beside the paper's numbers")
-@_training_errors
 @arguments(_add_sweep)
 def _sweep(args) -> int:
     from graspstate.training.sweep import SweepScale, sweep
 
+    check_output_folder(args.out, "sweep folder")
     scale = SweepScale.parse(args.scale)
     for path in sweep(_train_config(args), args.table, args.out, scale, progress=not args.no_progress,
                       executor=args.executor, address=args.address, task_cpus=args.task_cpus,
@@ -306,6 +280,7 @@ def _simulate(args) -> int:
     from graspstate.sim.generate import GenerateOptions, format_summary, simulate
     from graspstate.sim.objects import load_catalogue
 
+    check_output_folder(args.out, "dataset folder")
     given = {**given_arguments(args, GenerateOptions), "progress": not args.no_progress}
     options = GenerateOptions.from_yaml(args.config, **given) if args.config else GenerateOptions(**given)
     rows = simulate(args.out, args.objects, options, _trial_config(args), load_catalogue(args.catalogue))
@@ -377,13 +352,9 @@ def _add_control(p: argparse.ArgumentParser) -> None:
 def _control(args) -> int:
     from graspstate.control.experiments import ExperimentConfig
 
-    try:
-        given = given_arguments(args, ExperimentConfig)
-        config = ExperimentConfig.from_yaml(args.config, **given) if args.config else ExperimentConfig(**given)
-        return _control_run(args, config, _trial_config(args))
-    except (ValueError, KeyError, FileNotFoundError) as exc:
-        print(f"graspstate control: {exc}", file=sys.stderr)
-        return 2
+    given = given_arguments(args, ExperimentConfig)
+    config = ExperimentConfig.from_yaml(args.config, **given) if args.config else ExperimentConfig(**given)
+    return _control_run(args, config, _trial_config(args))
 
 
 def _control_run(args, config, trial_config) -> int:
@@ -391,11 +362,9 @@ def _control_run(args, config, trial_config) -> int:
 
     if args.object:
         if not args.start:
-            print("--start sliding|excessive is required with --object", file=sys.stderr)
-            return 2
+            raise UserError("--start", "sliding|excessive is required with --object")
         if args.controller and len(args.controller) > 1:
-            print("one --controller with --object (its run is drawn against the one without adjustment)", file=sys.stderr)
-            return 2
+            raise UserError("--controller", "one with --object (its run is drawn against the one without adjustment)")
         with _view(args.view) as view:
             result = run_control(args.run, args.object, args.start, (args.controller or ["adaptive"])[0], args.out,
                                  config, trial_config, view=view)
@@ -425,11 +394,7 @@ def _demo(args) -> int:
     from graspstate.app.demo import DemoConfig, run_demo
 
     given = given_arguments(args, DemoConfig)
-    try:
-        config = DemoConfig.from_yaml(args.config, **given) if args.config else DemoConfig.from_dict(given, "command line")
-    except ValueError as exc:
-        print(f"graspstate demo: {exc}", file=sys.stderr)
-        return 2
+    config = DemoConfig.from_yaml(args.config, **given) if args.config else DemoConfig.from_dict(given, "command line")
     run_demo(config)
     return 0
 
@@ -446,7 +411,7 @@ def _rig_errors(name: str, fn: Handler) -> Handler:
         try:
             return fn(args)
         except (RigError, ValueError, KeyError, FileNotFoundError) as exc:
-            print(f"graspstate {name}: {exc}", file=sys.stderr)
+            print(f"graspstate {name}: error: {exc}", file=sys.stderr)  # the format of cli.main's handler
             return 2
 
     return wrapped
@@ -580,6 +545,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except Exception as err:  # the one place a user error becomes one line instead of a traceback
+        line = describe(err)
+        if line is None or os.environ.get("GRASPSTATE_TRACEBACK"):  # a bug, or asked for the traceback
+            raise
+        print(f"graspstate {args.command}: error: {line}", file=sys.stderr)
+        return EXIT_USER_ERROR
 
 
 if __name__ == "__main__":

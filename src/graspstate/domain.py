@@ -102,6 +102,10 @@ class GripperLimits:
     force_quantum_n: float | None = None
 
     def __post_init__(self) -> None:
+        for name in ("min_force_n", "max_force_n", "min_width_mm", "max_width_mm", "force_quantum_n"):
+            value = getattr(self, name)  # domain imports nothing: checks.check_finite's rule, inline
+            if value is not None and not math.isfinite(value):
+                raise ValueError(f"GripperLimits.{name}: expected a finite number, got {value!r}")
         if not 0 <= self.min_force_n < self.max_force_n:
             raise ValueError(f"GripperLimits: need 0 <= min_force_n < max_force_n, got {self.min_force_n}, {self.max_force_n}")
         if not 0 <= self.min_width_mm < self.max_width_mm:

@@ -33,4 +33,9 @@ def test_broken_cases_are_counted_and_empty_root_fails(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "graspstate validate" in out and next(ln for ln in out.splitlines() if ln.startswith("a ")).split()[-1] == "1"
     (tmp_path / "empty").mkdir()
-    assert main(["info", str(tmp_path / "empty")]) == 1
+    assert main(["info", str(tmp_path / "empty")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"graspstate info: error: {tmp_path / 'empty'}: no object folders") and err.count("\n") == 1
+    assert main(["info", str(tmp_path / "missing")]) == 2
+    assert capsys.readouterr().err == (f"graspstate info: error: {tmp_path / 'missing'}: dataset root does not "
+                                       "exist or is not a folder\n")

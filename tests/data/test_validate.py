@@ -76,7 +76,22 @@ BREAKAGES = {
     "no frames": (lambda r: [p.unlink() for p in (case(r) / "visual").glob("*.jpg")], "visual",
                   "no frames (<n>.jpg) in the folder"),
     "empty object": (lambda r: (r / "emptyobj").mkdir(), "emptyobj", "empty object: expected case folders"),
+    "infinite stamp": (lambda r: np.save(case(r) / "visual" / layout.VISUAL_TIMES, np.array([0, 1, 2, np.inf, 4, 5.0])),
+                       "visual/visual_time_list.npy", "time stamp 3 is inf (expected finite numbers; 1 non-finite"),
+    "NaN stamp, right index": (lambda r: np.save(case(r) / "tactile" / layout.TACTILE_TIMES,
+                                                 np.r_[np.arange(7.0), np.nan, np.arange(8.0, 12.0)]),
+                               "tactile/tactile_time_list.npy", "time stamp 7 is nan"),
+    "upper-case extension": (lambda r: (case(r) / "visual" / "5.jpg").rename(case(r) / "visual" / "5.JPG"),
+                             "visual/5.JPG", "frame file extension must be lower-case .jpg"),
+    "grayscale frame": (lambda r: _gray(case(r) / "visual" / "1.jpg"), "visual/1.jpg",
+                        "image is grayscale (mode L), expected an RGB colour image"),
 }
+
+
+def _gray(path):
+    from PIL import Image
+
+    Image.fromarray(np.full((8, 8), 128, np.uint8), "L").save(path, "JPEG")
 
 
 @pytest.mark.parametrize("kind", sorted(BREAKAGES))
@@ -122,8 +137,10 @@ def test_missing_time_list_is_a_warning_not_an_error(ds):
 
 
 def test_root_problems(tmp_path, capsys):
-    assert main(["validate", str(tmp_path / "missing")]) == 1
-    assert "dataset root does not exist" in capsys.readouterr().out
+    assert main(["validate", str(tmp_path / "missing")]) == 2
+    out = capsys.readouterr()
+    assert out.out == "" and out.err == (f"graspstate validate: error: {tmp_path / 'missing'}: dataset root does "
+                                         "not exist or is not a folder\n")
     (tmp_path / "empty").mkdir()
     assert main(["validate", str(tmp_path / "empty")]) == 1
     assert "no object folders" in capsys.readouterr().out
@@ -151,3 +168,42 @@ def test_check_dataset_collects_case_info(pristine):
     c = result.cases[0]
     assert c.visual.count == 6 and c.tactile.count == 12 and c.tactile_source == "jpg"
     assert 29 < c.visual.rate_hz < 31 and 59 < c.tactile.rate_hz < 61 and c.visual.frame_size == (8, 8)
+
+
+@pytest.mark.parametrize("kind", ["upper-case extension", "grayscale frame", "infinite stamp"])
+def test_the_loader_refuses_what_validate_reports(ds, kind):
+    breakage, where, message = BREAKAGES[kind]
+    breakage(ds)
+    with pytest.raises(layout.DataFormatError, match=message.split(" (")[0].replace(".", r"\.")):
+        layout.read_case(case(ds))
+    if kind == "grayscale frame":  # seen from the header alone too
+        assert any(message in ln for ln in lines_of(ds, decode=False)[1])
+
+
+def _csv_case(tmp_path, real_tactile_root):
+    root = tmp_path / "csvset"
+    shutil.copytree(real_tactile_root, root)
+    return root, next((case(root, "appbox") / "tactile_raw").glob("*.csv"))
+
+
+def test_csv_nan_cell_is_an_error_naming_line_and_column(tmp_path, real_tactile_root):
+    root, csv = _csv_case(tmp_path, real_tactile_root)
+    lines = csv.read_text().splitlines()
+    header = lines[0].split(",")
+    row = lines[3].split(",")
+    row[header.index("y_t05")] = "nan"
+    lines[3] = ",".join(row)
+    csv.write_text("\n".join(lines) + "\n")
+    code, out = lines_of(root)
+    assert code == 1
+    assert any(ln.startswith(str(csv)) and "line 4, column y_t05: nan (expected a finite number" in ln for ln in out)
+
+
+def test_csv_with_a_latin1_byte_is_one_line_naming_the_file(tmp_path, real_tactile_root, capsys):
+    root, csv = _csv_case(tmp_path, real_tactile_root)
+    data = csv.read_bytes()
+    csv.write_bytes(data.replace(b"appbox", "appbox\xe9".encode("latin-1"), 1))
+    code, out = lines_of(root)
+    assert code == 1 and any(ln.startswith(str(csv)) and "not UTF-8 text: byte 0xe9 on line 2" in ln for ln in out)
+    assert main(["info", str(root)]) == 0  # info counts it as broken instead of a traceback
+    assert "Traceback" not in capsys.readouterr().err

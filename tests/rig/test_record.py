@@ -97,5 +97,5 @@ def test_record_cli_with_an_unreachable_gripper_is_one_clear_line(tmp_path, caps
     presets = _presets(tmp_path, [{"width_mm": 59.0, "force_n": 5.0, "label": "sliding"}])
     assert main(["record", "--rig", str(rig_yaml), "--presets", str(presets), "--out", str(tmp_path / "d")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("graspstate record: RG2 at 127.0.0.1:") and "unreachable" in err[0]
+    assert len(err) == 1 and err[0].startswith("graspstate record: error: RG2 at 127.0.0.1:") and "unreachable" in err[0]
     assert not (tmp_path / "d").exists()

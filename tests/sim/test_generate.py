@@ -98,13 +98,18 @@ def test_cli_simulate_resumes_with_nothing_to_do(generated, capsys):
     assert "cake_box" in capsys.readouterr().out
 
 
-def test_resume_with_other_settings_is_refused(generated, tmp_path):
+def test_resume_with_other_settings_is_refused(generated, tmp_path, capsys):
     root, _ = generated
     cfg = tmp_path / "trial.yaml"
     cfg.write_text("lift_speed_mm_s: 20\n")
-    with pytest.raises(ValueError, match="different trial config"):
-        main(["simulate", "--out", str(root), "--objects", "cake_box", "--trials-per-object", "3",
-              "--image-size", "16", "--no-progress", "--trial-config", str(cfg)])
+    code = main(["simulate", "--out", str(root), "--objects", "cake_box", "--trials-per-object", "3",
+                 "--image-size", "16", "--no-progress", "--trial-config", str(cfg)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and err.startswith(f"graspstate simulate: error: {root / 'manifest.json'}: ")
+    assert "different trial config (lift_speed_mm_s: 10.0 there, 20.0 now)" in err
+    code = main(["simulate", "--out", str(root), "--objects", "cake_box", "--trials-per-object", "3",
+                 "--image-size", "16", "--no-progress", "--seed", "7"])
+    assert code == 2 and "different seed (0 there, 7 now)" in capsys.readouterr().err
     with pytest.raises(ValueError, match="different image_size"):
         simulate(root, ["cake_box"], GenerateOptions(trials_per_object=3, image_size=24, progress=False))
 
@@ -152,3 +157,95 @@ def test_options_are_validated():
         GenerateOptions(executor="dask")
     with pytest.raises(ValueError, match="only used with executor 'ray'"):
         GenerateOptions(address="10.0.0.1:6379")
+
+
+# ------------------------------------------------------------------ mixed and foreign datasets
+
+
+def _listing(root):
+    return sorted(str(p.relative_to(root)) for p in root.rglob("*"))
+
+
+def _copy(generated, tmp_path):
+    root = tmp_path / "copy"
+    shutil.copytree(generated[0], root)
+    return root
+
+
+def test_manifest_carries_the_generating_config_hash(generated):
+    from graspstate.data.manifest import config_hash
+
+    doc = json.loads((generated[0] / MANIFEST_JSON).read_text())
+    assert doc["config_hash"] == config_hash(doc["settings"]) and len(doc["config_hash"]) == 64
+    assert set(doc["settings"]["objects"]) == {"cake_box"}
+
+
+def test_simulate_refuses_a_folder_holding_another_dataset(tmp_path, capsys):
+    from tests.factories import write_tiny_dataset
+
+    other = write_tiny_dataset(tmp_path / "other", objects=("cake_box",), cases_per_label=1, image_size=48)
+    before = _listing(other)
+    code = main(["simulate", "--out", str(other), "--objects", "cake_box", "--trials-per-object", "3",
+                 "--image-size", "32", "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1
+    assert err.startswith(f"graspstate simulate: error: {other}: holds 1 entry (e.g. 'cake_box') but no manifest.json")
+    assert _listing(other) == before  # nothing added, nothing removed
+
+
+def test_simulate_refuses_a_changed_catalogue(generated, tmp_path, capsys):
+    from graspstate.sim.objects import CATALOGUE_PATH
+
+    root = _copy(generated, tmp_path)
+    before = _listing(root)
+    text = CATALOGUE_PATH.read_text().replace("mass_kg: 0.20, young_pa: 1.8e4", "mass_kg: 0.30, young_pa: 1.8e4")
+    (tmp_path / "cat.yaml").write_text(text)
+    code = main(["simulate", "--out", str(root), "--objects", "cake_box", "--trials-per-object", "3",
+                 "--image-size", "16", "--no-progress", "--catalogue", str(tmp_path / "cat.yaml")])
+    err = capsys.readouterr().err
+    assert code == 2 and "object 'cake_box' was generated from a different catalogue entry" in err
+    assert _listing(root) == before
+
+
+def test_rerun_cleans_the_temporaries_of_a_killed_simulate(generated, tmp_path):
+    root = _copy(generated, tmp_path)
+    before = _listing(root)
+    (root / "cake_box" / ".tmp-0.5_3_0-k1ll3d").mkdir()
+    (root / "cake_box" / ".tmp-0.5_3_0-k1ll3d" / "visual").mkdir()
+    (root / ".tmp-manifest.json-99999999-abcd0123").write_text("{half")
+    simulate(root, ["cake_box"], OPTIONS)  # nothing left to simulate: a resume that finds all cases
+    assert _listing(root) == before
+
+
+def test_a_second_simulate_into_the_same_folder_is_refused(generated, tmp_path):
+    import fcntl
+
+    from graspstate.errors import UserError
+    from graspstate.sim.generate import LOCK_FILE
+
+    root = _copy(generated, tmp_path)
+    with open(root / LOCK_FILE, "a") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)
+        with pytest.raises(UserError, match="another graspstate simulate is writing into this folder"):
+            simulate(root, ["cake_box"], OPTIONS)
+
+
+def test_validate_checks_the_manifest_against_the_folders(generated, tmp_path, capsys):
+    from graspstate.data.layout import write_case
+    from tests.factories import case_name, make_recording
+
+    root = _copy(generated, tmp_path)
+    assert main(["validate", str(root)]) == 0
+    capsys.readouterr()
+    foreign = write_case(root, "cake_box", case_name(1, 7), make_recording(1, n_visual=40, image_size=32))
+    missing = sorted(p for p in (root / "cake_box").iterdir() if p.name != foreign.name)[0]
+    shutil.rmtree(missing)
+    doc = json.loads((root / MANIFEST_JSON).read_text())
+    doc["settings"]["seed"] = 5
+    (root / MANIFEST_JSON).write_text(json.dumps(doc))
+    assert main(["validate", str(root)]) == 1
+    out = capsys.readouterr().out
+    assert f"{foreign}: case folder not listed in manifest.json" in out
+    assert f"{foreign}: visual frames are 32x32 but manifest.json says image_size 16" in out
+    assert f"{missing}: listed in manifest.json but missing on disk" in out
+    assert f"{root / MANIFEST_JSON}: config_hash does not match its settings" in out

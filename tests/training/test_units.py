@@ -39,19 +39,6 @@ def test_last_checkpoint_round_trip_restores_rng_and_refuses_other_models(tmp_pa
         ckpt.load_last(tmp_path / "nowhere", {})
 
 
-def test_atomic_write_leaves_old_file_when_writing_fails(tmp_path):
-    target = tmp_path / "f.txt"
-    ckpt.atomic_write_text(target, "old")
-
-    def explode(tmp):
-        tmp.write_text("half")
-        raise RuntimeError("disk full")
-
-    with pytest.raises(RuntimeError):
-        ckpt.atomic_write(target, explode)
-    assert target.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["f.txt"]
-
-
 def test_metrics_logger_rewrites_history_and_feeds_tensorboard_when_present(tmp_path):
     calls = []
 
@@ -108,7 +95,7 @@ def test_device_choice_is_automatic_and_cuda_is_checked():
     assert resolve_device("auto").type == expected
     assert resolve_device("cpu").type == "cpu"
     if not torch.cuda.is_available():
-        with pytest.raises(RuntimeError, match="no CUDA device"):
+        with pytest.raises(ValueError, match="device: .cuda. was requested but torch sees no CUDA device"):
             resolve_device("cuda")
 
 

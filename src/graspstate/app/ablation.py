@@ -18,7 +18,7 @@ import numpy as np
 
 from graspstate.app.demo import DemoConfig, choose_objects, simulate_cached, train_variant
 from graspstate.domain import MODALITIES
-from graspstate.training.checkpoints import atomic_write_text
+from graspstate.atomic import write_text as atomic_write_text
 
 
 def run_ablation(base: DemoConfig, seeds: Sequence[int], out: Path | str) -> dict:

@@ -28,6 +28,7 @@ from typing import Any
 
 from graspstate.app.report import write_report
 from graspstate.config import Config, ConfigError, option
+from graspstate.atomic import write_text as atomic_write_text
 from graspstate.control.experiments import DEFAULT_CONTROLLERS, STARTS, ExperimentConfig, run_batch
 from graspstate.control.policies import list_controllers
 from graspstate.domain import MODALITIES
@@ -36,7 +37,6 @@ from graspstate.sim.generate import GenerateOptions, simulate
 from graspstate.sim.objects import load_catalogue
 from graspstate.sim.trial import TrialConfig
 from graspstate.training.api import train
-from graspstate.training.checkpoints import atomic_write_text
 from graspstate.training.config import TrainConfig
 from graspstate.training.evaluate import evaluate_run
 # TrialConfig settings of the demo's simulated trials (``DemoConfig.trial`` overrides them): random

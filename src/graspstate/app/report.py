@@ -9,12 +9,12 @@ can be moved or attached as a whole.
 from __future__ import annotations
 
 import datetime
-import shutil
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
+from graspstate import atomic
 from graspstate.control.experiments import summary_markdown
 from graspstate.data.summary import summarize
 from graspstate.domain import LABELS
@@ -31,17 +31,15 @@ def _pyplot():
 
 
 def _save(fig, path: Path) -> str:
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=110)
-    _pyplot().close(fig)
-    tmp.replace(path)
+    try:
+        atomic.write_file(path, lambda tmp: fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png"))
+    finally:
+        _pyplot().close(fig)
     return path.name
 
 
 def _copy(src: Path | str, dst: Path) -> str:
-    tmp = dst.with_name(f".{dst.name}.tmp")
-    shutil.copyfile(src, tmp)
-    tmp.replace(dst)
+    atomic.copy_file(src, dst)
     return dst.name
 
 
@@ -206,8 +204,4 @@ def write_report(out: Path | str, *, config: dict, data: Path, data_cached: bool
     lines += _dataset_section(Path(data), held_out, out)
     lines += _model_section(variants, out)
     lines += _control_section(batch, out)
-    path = out / "report.md"
-    tmp = path.with_name(".report.md.tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    tmp.replace(path)
-    return path
+    return atomic.write_text(out / "report.md", "\n".join(lines) + "\n")

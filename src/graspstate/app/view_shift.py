@@ -19,7 +19,7 @@ from typing import Sequence
 
 from graspstate.app.demo import DemoConfig, choose_objects, simulate_cached, train_variant
 from graspstate.app.scoring import score_run_on
-from graspstate.training.checkpoints import atomic_write_text
+from graspstate.atomic import write_text as atomic_write_text
 
 # The shifted test views (TrialConfig camera_* fields): each at the edge of camera.yaml's jitter
 # ranges, so the randomised regime has seen views this far from nominal, the fixed one has not.

@@ -23,6 +23,26 @@ Defined behaviour on imperfect streams (times are in the stream's own unit, set 
   few tactile frames are skipped, as the loader skips them (status ``"short_tactile"``).
 - **Stalled camera**: no camera ticks means no decisions; :meth:`camera_stalled` tells a caller
   (the controller loop holds its command whenever it gets no assessment).
+- **Bad time stamps** (never blind for good, never an exception):
+
+  - a NaN or infinite stamp: the frame is dropped and counted (``"visual_bad_stamp"`` /
+    ``"tactile_bad_stamp"``);
+  - a stamp that leaves the stream's timeline (more than ``max_jump_s`` ahead of its newest frame,
+    or, for tactile, that far behind; for the camera, any stamp not after its newest): dropped and
+    counted (``"visual_jump"`` / ``"tactile_jump"``, or the duplicate / out-of-order counters). A
+    single future stamp costs one frame; the next good frame is taken as usual;
+  - a **clock reset** or jump: when ``resync_frames`` rejected frames in a row are consistent
+    with each other (increasing, less than ``max_jump_s`` apart), the stream re-syncs
+    (``"visual_resync"`` / ``"tactile_resync"``): its buffer is cleared and its stamps are mapped
+    by an offset onto the other stream's timeline (half a tactile period after its newest frame),
+    so the two stay comparable (to within that half period);
+  - two clocks that disagree (no decision for want of tactile frames, ``"short_tactile"`` or
+    ``"tactile_stalled"``, for ``resync_frames`` camera ticks in a row while tactile frames keep coming, the newest tactile stamp more than half a tactile period away from where
+    it sat, relative to the camera stamp, at the last decision; as after a reset of one sensor, or
+    two clocks that never agreed, or tactile frames that steadily arrive a period late so that no
+    window is ever complete at its tick): the tactile stamps are re-anchored to the camera's
+    (``"clock_resync"``), the camera being the clock decisions are made on. A stream that decides
+    is never shifted.
 
 :meth:`push_visual` returns an :class:`Assessment` or None; ``status`` always says why.
 """
@@ -30,6 +50,7 @@ Defined behaviour on imperfect streams (times are in the stream's own unit, set 
 from __future__ import annotations
 
 import bisect
+import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -57,6 +78,12 @@ class AssessorConfig(Config):
     on_visual_gap: str = option("restart", "after a dropped camera frame: restart the window or accept it",
                                 choices=("restart", "accept"))
     max_tactile_frames: int = option(512, "tactile frames kept in the buffer", min=1)
+    max_jump_s: float = option(1.0, "a stamp further than this from its stream's newest leaves the timeline (s)", gt=0)
+    resync_frames: int = option(5, "consistent rejected stamps in a row that re-sync a stream's clock", min=1)
+
+    @property
+    def max_jump(self) -> float:
+        return self.max_jump_s * self.time_units_per_second
 
     @property
     def visual_period(self) -> float:
@@ -91,6 +118,22 @@ class _Stream:
 
     def drop_before(self, n: int) -> None:
         del self.times[:n], self.frames[:n]
+
+
+@dataclass
+class _Clock:
+    """One stream's stamp bookkeeping: the offset applied since a re-sync, and the current run of
+    rejected stamps (raw), which becomes the new timeline once it is ``resync_frames`` long."""
+
+    offset: float = 0.0
+    rejected: list[float] = field(default_factory=list)
+
+    def note_rejected(self, raw: float, max_jump: float) -> int:
+        """Add a rejected stamp to the run (restarting it when inconsistent); the run's length."""
+        if self.rejected and not 0 < raw - self.rejected[-1] <= max_jump:
+            self.rejected.clear()
+        self.rejected.append(raw)
+        return len(self.rejected)
 
 
 class WindowPreprocess:
@@ -150,12 +193,18 @@ class GraspStateAssessor:
         self.config = config or AssessorConfig()
         self._visual = _Stream()
         self._tactile = _Stream()
+        self._clocks = {"visual": _Clock(), "tactile": _Clock()}
+        self._disagree = 0  # undecided camera ticks in a row with the tactile clock off the camera's
+        self._tactile_since_tick = 0
+        self._usual_lead: float | None = None  # camera stamp - newest tactile stamp at decisions
         self.status = "filling"
         self.counters: dict[str, int] = dict.fromkeys(
             (
                 "assessed", "filling", "short_tactile", "tactile_stalled", "visual_gap",
                 "visual_duplicate", "visual_out_of_order", "tactile_duplicate",
                 "tactile_out_of_order", "tactile_too_late", "tactile_overflow",
+                "visual_bad_stamp", "tactile_bad_stamp", "visual_jump", "tactile_jump",
+                "visual_resync", "tactile_resync", "clock_resync",
             ),
             0,
         )
@@ -165,8 +214,20 @@ class GraspStateAssessor:
     def push_tactile(self, frame: np.ndarray, t: float) -> None:
         """Buffer one 4x4x3 uint8 tactile frame stamped ``t``."""
         frame = _check_frame(frame, (*TAXEL_GRID, 3), "tactile")
-        t = float(t)
+        raw = float(t)
+        if not math.isfinite(raw):
+            self.counters["tactile_bad_stamp"] += 1
+            return
+        clock, jump = self._clocks["tactile"], self.config.max_jump
+        t = raw + clock.offset
         times = self._tactile.times
+        if times and abs(t - times[-1]) > jump:
+            self.counters["tactile_jump"] += 1
+            if clock.note_rejected(raw, jump) < self.config.resync_frames:
+                return
+            t = self._resync("tactile", raw)
+        clock.rejected.clear()
+        self._tactile_since_tick += 1
         if times and t <= times[-1]:
             pos = bisect.bisect_left(times, t)
             if pos < len(times) and times[pos] == t:
@@ -190,10 +251,21 @@ class GraspStateAssessor:
         """Buffer camera frame ``t``; assess the newest complete window, or None (see ``status``)."""
         started = time.perf_counter()
         frame = _check_frame(frame, None, "visual")
-        t = float(t)
+        raw = float(t)
+        if not math.isfinite(raw):
+            return self._none("visual_bad_stamp")
+        clock, jump = self._clocks["visual"], self.config.max_jump
+        t = raw + clock.offset
         vis = self._visual
-        if vis.times and t <= vis.times[-1]:
-            return self._none("visual_duplicate" if t in vis.times else "visual_out_of_order")
+        if vis.times and (t <= vis.times[-1] or t - vis.times[-1] > jump):
+            if clock.note_rejected(raw, jump) < self.config.resync_frames:
+                if t > vis.times[-1]:
+                    return self._none("visual_jump")
+                return self._none("visual_duplicate" if t in vis.times else "visual_out_of_order")
+            self.counters["visual_jump"] += 1
+            t = self._resync("visual", raw)
+        clock.rejected.clear()
+        self._check_clocks(t)
         frame = self.preprocess.frame(frame)
         gap = bool(vis.times) and t - vis.times[-1] > self.config.gap_factor * self.config.visual_period
         if gap:
@@ -218,6 +290,7 @@ class GraspStateAssessor:
         tactile = np.stack([self._tactile.frames[i] for i in t_idx])
         probs = self.probabilities(visual, tactile)
         self.status = "assessed"
+        self._usual_lead = t - tt[-1]
         self.counters["assessed"] += 1
         return Assessment(t, int(np.argmax(probs)), probs, time.perf_counter() - started, vis.times[0])
 
@@ -244,8 +317,59 @@ class GraspStateAssessor:
         return last is None or now - last > self.config.stall_periods * self.config.visual_period
 
     def reset(self) -> None:
-        """Forget all buffered frames (a new trial); counters are kept."""
+        """Forget all buffered frames and clock offsets (a new trial); counters are kept."""
         self._visual, self._tactile, self.status = _Stream(), _Stream(), "filling"
+        self._clocks = {"visual": _Clock(), "tactile": _Clock()}
+        self._disagree = self._tactile_since_tick = 0
+        self._usual_lead = None
+
+    # ------------------------------------------------------------------ clocks
+
+    def _resync(self, name: str, raw: float) -> float:
+        """Adopt the run of rejected stamps ending at ``raw`` as stream ``name``'s new timeline.
+
+        Its buffer is cleared and its offset set so that ``raw`` lands half a tactile period after
+        the other stream's newest stamp (one period after its own old newest when the other is empty).
+        """
+        own, other = (self._visual, self._tactile) if name == "visual" else (self._tactile, self._visual)
+        period = self.config.visual_period if name == "visual" else self.config.tactile_period
+        clock = self._clocks[name]
+        if other.times and abs(raw + clock.offset - other.times[-1]) <= self.config.max_jump:
+            anchor = raw + clock.offset  # a long gap, not a new clock: it still agrees with the other
+        elif other.times:  # half a tactile period off the other's newest: never on one of its stamps
+            anchor = other.times[-1] + 0.5 * self.config.tactile_period
+        elif own.times:
+            anchor = own.times[-1] + period
+        else:
+            anchor = raw
+        clock.offset = anchor - raw
+        clock.rejected.clear()
+        own.drop_before(len(own.times))
+        self.counters[f"{name}_resync"] += 1
+        return anchor
+
+    def _check_clocks(self, t: float) -> None:
+        """Re-anchor the tactile clock when, for ``resync_frames`` camera ticks in a row without a
+        decision for want of tactile frames (short or stalled) while tactile frames keep coming, the newest tactile stamp sits away from where it usually
+        sits relative to the camera's (``t - newest``, learnt at each decision): one of the clocks
+        was reset or the two never agreed. The camera is the clock that decisions are made on."""
+        tt = self._tactile.times
+        live, self._tactile_since_tick = self._tactile_since_tick > 0, 0
+        half = 0.5 * self.config.tactile_period
+        lead = half if self._usual_lead is None else self._usual_lead
+        # only while the windows fail for want of tactile frames: a healthy stream is never shifted
+        stuck = self.status in ("short_tactile", "tactile_stalled")
+        if not (stuck and tt and live) or abs(t - tt[-1] - lead) <= half:
+            self._disagree = 0
+            return
+        self._disagree += 1
+        if self._disagree < self.config.resync_frames:
+            return
+        shift = t - tt[-1] - lead
+        self._clocks["tactile"].offset += shift
+        tt[:] = [x + shift for x in tt]
+        self._disagree = 0
+        self.counters["clock_resync"] += 1
 
     @property
     def buffered(self) -> tuple[int, int]:

@@ -37,6 +37,7 @@ import torch
 from PIL import Image
 from tqdm import tqdm
 
+from graspstate import atomic
 from graspstate.control.assessor import AssessorConfig, GraspStateAssessor
 from graspstate.config import Config, option
 from graspstate.control.policies import Controller, create_controller
@@ -251,11 +252,10 @@ def plot_traces(traces: Sequence[TrialTrace], path: Path | str, title: str) -> P
     axes[-1].set_xlabel("time (s)")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
+    try:
+        atomic.write_file(path, lambda tmp: fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png"))
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -291,13 +291,6 @@ def summary_markdown(summary: Sequence[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _atomic_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
-
-
 # ---------------------------------------------------------------------- experiments
 
 
@@ -312,7 +305,7 @@ def compare_on_object(run: Run, spec, start: str, controllers: Sequence[str], ou
     plot_traces(traces, out / f"{stem}.png",
                 f"{spec.name}, {start} start (preset {config.preset(spec, start)[0]:.1f} mm, "
                 f"{config.preset(spec, start)[1]:.0f} N)")
-    _atomic_text(out / f"{stem}.json", json.dumps([t.to_dict() for t in traces], indent=1))
+    atomic.write_text(out / f"{stem}.json", json.dumps([t.to_dict() for t in traces], indent=1))
     return traces
 
 
@@ -352,6 +345,6 @@ def run_batch(run: Path | str, objects: Sequence[str] | None = None, starts: Seq
     summary = summarise(rows)
     result = {"objects": names, "starts": list(starts), "controllers": ["hold", *controllers],
               "config": asdict(config), "trials": rows, "summary": summary, "pngs": pngs}
-    _atomic_text(out / "batch.json", json.dumps(result, indent=1))
-    _atomic_text(out / "batch.md", "# Closed-loop grasp adjustment\n\n" + summary_markdown(summary))
+    atomic.write_text(out / "batch.json", json.dumps(result, indent=1))
+    atomic.write_text(out / "batch.md", "# Closed-loop grasp adjustment\n\n" + summary_markdown(summary))
     return result

@@ -14,12 +14,11 @@ import hashlib
 import fcntl
 import json
 import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from graspstate import atomic
 from graspstate.data.layout import TACTILE_DIR, VISUAL_DIR, CaseRef, DataFormatError, case_csv_path
 from graspstate.data.sources import JpgCase
 from graspstate.data.validate import BrokenCaseError, Problem, uses_csv
@@ -77,26 +76,17 @@ def build_entry(entry: Path, ref: CaseRef, image_size: int, tactile_csv, fingerp
     """Decode the case and write its entry atomically (temporary folder, then rename)."""
     arrays = _decode(ref, image_size, tactile_csv)
     entry.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{entry.name}-", dir=entry.parent))
-    try:
+    meta = {"version": CACHE_VERSION, "fingerprint": fingerprint, "source": str(ref.path),
+            "image_size": image_size, "nominal_times": bool(arrays["nominal_times"])}
+
+    def fill(tmp: Path) -> None:
         for name in _ARRAYS:
             np.save(tmp / f"{name}.npy", arrays[name])
-        meta = {"version": CACHE_VERSION, "fingerprint": fingerprint, "source": str(ref.path),
-                "image_size": image_size, "nominal_times": bool(arrays["nominal_times"])}
         (tmp / "meta.json").write_text(json.dumps(meta, indent=2))
-        if entry.exists():
-            stale = entry.with_name(f".stale-{entry.name}-{os.getpid()}")
-            os.replace(entry, stale)
-            shutil.rmtree(stale, ignore_errors=True)
-        try:
-            os.replace(tmp, entry)
-        except OSError:  # another process renamed its own build into place first
-            if (_read_meta(entry) or {}).get("fingerprint") != fingerprint:
-                raise
-            shutil.rmtree(tmp, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+
+    # A stale entry is swapped out in one step; when another process built the same case at the same
+    # time, either build is fine (same fingerprint), and the later swap simply wins.
+    atomic.write_dir(entry, fill)
 
 
 def _fresh(meta: dict | None, fingerprint: str) -> bool:

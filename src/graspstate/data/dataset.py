@@ -26,6 +26,7 @@ from graspstate.data.layout import DataFormatError, list_cases
 from graspstate.data.normalize import ChannelStats, compute_stats
 from graspstate.data.sources import CaseSource, CsvCase, JpgCase, is_tactile_only
 from graspstate.data.splits import Split
+from graspstate.data.validate import check_case
 from graspstate.data.windows import WindowSpec, case_windows, resolve_offset
 
 
@@ -37,6 +38,8 @@ class LoadReport:
     windows: int = 0
     skipped_cases: list[tuple[str, str]] = field(default_factory=list)  # (case path, why)
     skipped_windows: int = 0  # windows with too few tactile frames
+    skipped_empty_windows: int = 0  # of those, windows without any tactile frame in their time span
+    short_cases: list[str] = field(default_factory=list)  # too few camera frames for one window
     nominal_time_cases: list[str] = field(default_factory=list)  # time lists absent: 30/60 Hz assumed
     built_cache_entries: int = 0
 
@@ -47,6 +50,23 @@ class LoadReport:
         if self.nominal_time_cases:
             parts.append(f"{len(self.nominal_time_cases)} case(s) without time lists (nominal 30/60 Hz used)")
         return ", ".join(parts)
+
+    def dropped(self) -> list[str]:
+        """One line per alignment rule that dropped windows here (empty when none did)."""
+        lines = []
+        partial = self.skipped_windows - self.skipped_empty_windows
+        if self.skipped_empty_windows:
+            lines.append(f"{self.skipped_empty_windows} window(s) with no tactile frame in their time span "
+                         "(tactile clock in other units or offset, or a tactile gap longer than a window)")
+        if partial:
+            lines.append(f"{partial} window(s) with fewer tactile frames than the 2m a window needs "
+                         "(tactile gaps or a low tactile rate)")
+        if self.short_cases:
+            lines.append(f"{len(self.short_cases)} case(s) too short for one window (fewer camera frames than "
+                         f"m*s + 1 after the start offset; e.g. {self.short_cases[0]})")
+        if self.skipped_cases:
+            lines.append(f"{len(self.skipped_cases)} broken case(s) skipped (e.g. {self.skipped_cases[0][1]})")
+        return lines
 
 
 def to_tensor(frames: np.ndarray, scale: np.ndarray, bias: np.ndarray) -> torch.Tensor:
@@ -84,10 +104,11 @@ class GSAWindowDataset(Dataset):
         cache_dir: os.PathLike | str | None = None,
         progress: bool = True,
         load_visual: bool = True,
+        verify: bool = False,
     ):
         if not isinstance(image_size, int) or image_size < 1:
             raise ValueError(f"image_size must be a positive integer, got {image_size!r}")
-        self.root, self.spec, self.image_size = Path(root), spec, image_size
+        self.root, self.spec, self.image_size, self.verify = Path(root), spec, image_size, verify
         self.load_visual = bool(load_visual)  # False: empty visual tensors (a tactile-only model)
         self.report = LoadReport()
         bad_names: list[DataFormatError] = []
@@ -116,6 +137,9 @@ class GSAWindowDataset(Dataset):
                 continue
             found = case_windows(source.visual_times, source.tactile_times, spec, resolve_offset(start_offsets, ref.object))
             self.report.skipped_windows += found.skipped
+            self.report.skipped_empty_windows += found.skipped_empty
+            if not len(found) and not found.skipped:
+                self.report.short_cases.append(ref.key)
             if source.nominal_times:
                 self.report.nominal_time_cases.append(ref.key)
             case_of.append(np.full(len(found), len(self.sources), dtype=np.int64))
@@ -138,6 +162,8 @@ class GSAWindowDataset(Dataset):
         if self.tactile_only:
             return CsvCase(ref)
         if cache_dir is None:
+            if self.verify:  # decode every frame now, not at the first epoch (or the final test)
+                check_case(ref.path, decode=True, tactile_csv=tactile_csv, require_visual=True).raise_if_broken()
             return JpgCase(ref, self.image_size, tactile_csv)
         source, built = open_cached(ref, cache_dir, self.image_size, tactile_csv)
         self.report.built_cache_entries += built
@@ -276,7 +302,7 @@ def build_datasets(
     ``stats`` given (e.g. loaded next to a checkpoint) is used as is instead of recomputing;
     otherwise the training split's, with ``tactile_norm`` (``normalize.TACTILE_NORMS``).
     Other keyword arguments (``start_offsets``, ``skip_broken``, ``tactile_csv``, ``progress``,
-    ``load_visual``) go to every :class:`GSAWindowDataset`.
+    ``load_visual``, ``verify``) go to every :class:`GSAWindowDataset`.
     """
     def make(objects):
         return GSAWindowDataset(root, objects, spec, image_size, cache_dir=cache_dir, **kwargs)

@@ -6,19 +6,12 @@ import json
 import os
 from pathlib import Path
 
+from graspstate import atomic
+
 
 def write_text(path: os.PathLike | str, text: str) -> Path:
-    """Write ``text`` to ``path`` via a temporary file in the same folder (never a half file)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
+    """Write ``text`` to ``path`` atomically (never a half file)."""
+    return atomic.write_text(path, text)
 
 
 def write_json(path: os.PathLike | str, data: dict) -> Path:

@@ -13,17 +13,17 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
+from graspstate import atomic
 from graspstate.domain import CAMERA_HZ as NOMINAL_VISUAL_HZ
 from graspstate.domain import LABELS, TAXEL_GRID
 from graspstate.domain import TACTILE_HZ as NOMINAL_TACTILE_HZ
+from graspstate.errors import UserError
 
 VISUAL_DIR, TACTILE_DIR = "visual", "tactile"
 VISUAL_TIMES, TACTILE_TIMES = "visual_time_list.npy", "tactile_time_list.npy"
@@ -33,13 +33,12 @@ NOMINAL_TACTILE_PHASE = 0.5  # nominal tactile stamps sit half a period after th
 _CASE_RE = re.compile(r"^(?P<width>\d+(?:\.\d{1,2})?)_(?P<force>\d+)_(?P<label>\d+)$")
 
 
-class DataFormatError(ValueError):
+class DataFormatError(UserError):
     """A file or folder does not follow the GSA layout; the message names the path and the problem."""
 
     def __init__(self, path: os.PathLike | str, problem: str):
+        super().__init__(Path(path), problem)
         self.path = Path(path)
-        self.problem = problem
-        super().__init__(f"{self.path}: {problem}")
 
 
 @dataclass(frozen=True, order=True)
@@ -162,7 +161,11 @@ def list_cases(
 def frame_files(folder: Path) -> list[Path]:
     """The ``<n>.jpg`` files of a modality folder, in frame order; raises on gaps."""
     numbered = []
-    for p in folder.glob("*.jpg"):
+    for p in folder.iterdir():
+        if p.suffix.lower() != ".jpg":
+            continue
+        if p.suffix != ".jpg":  # on a case-sensitive disk "10.JPG" is not "10.jpg": refuse, never skip
+            raise DataFormatError(p, "frame file extension must be lower-case .jpg (<n>.jpg)")
         if not p.stem.isdigit():
             raise DataFormatError(p, "frame file name is not a frame number (<n>.jpg)")
         numbered.append((int(p.stem), p))
@@ -177,12 +180,25 @@ def read_image(path: Path, size: tuple[int, int] | None = None) -> np.ndarray:
     """An RGB JPG as uint8 [H, W, 3]; ``size`` = (H, W) checks its shape."""
     try:
         with Image.open(path) as im:
-            arr = np.asarray(im.convert("RGB"))
+            problem = colour_problem(im.mode)
+            arr = None if problem else np.asarray(im.convert("RGB"))
     except (OSError, SyntaxError) as exc:
         raise DataFormatError(path, f"unreadable image ({exc})") from exc
+    if problem:
+        raise DataFormatError(path, problem)
     if size is not None and arr.shape[:2] != tuple(size):
         raise DataFormatError(path, f"image is {arr.shape[1]}x{arr.shape[0]}, expected {size[1]}x{size[0]}")
     return arr
+
+
+GRAYSCALE_MODES = ("1", "L", "LA", "I", "I;16", "F", "La")
+
+
+def colour_problem(mode: str) -> str | None:
+    """Frames are RGB colour; a grayscale JPG would be silently tripled into three equal channels."""
+    if mode in GRAYSCALE_MODES:
+        return f"image is grayscale (mode {mode}), expected an RGB colour image"
+    return None
 
 
 def nominal_times(count: int, hz: float, phase: float = 0.0) -> np.ndarray:
@@ -227,6 +243,10 @@ def times_problem(times: np.ndarray, count: int) -> str | None:
     """What is wrong with a time list for ``count`` frames (None when fine); shared with validation."""
     if len(times) != count:
         return f"{len(times)} time stamps but {count} frames in the folder (expected one per frame)"
+    bad = np.flatnonzero(~np.isfinite(times))
+    if bad.size:
+        return (f"time stamp {int(bad[0])} is {times[bad[0]]} (expected finite numbers; "
+                f"{bad.size} non-finite in all)")
     if count > 1 and not np.all(np.diff(times) > 0):
         i = int(np.argmax(np.diff(times) <= 0))
         return f"time stamps are not strictly increasing (index {i}: {times[i]} -> {times[i + 1]})"
@@ -291,8 +311,7 @@ def write_case(
     final = obj_dir / str(name)
     if final.exists() and not overwrite:
         raise FileExistsError(f"{final}: case already exists (pass overwrite=True to replace it)")
-    tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{name}-", dir=obj_dir))
-    try:
+    with atomic.temp_dir(final, replace=overwrite) as tmp:
         for sub, frames, times, times_name in (
             (VISUAL_DIR, recording.visual, recording.visual_times, VISUAL_TIMES),
             (TACTILE_DIR, recording.tactile, recording.tactile_times, TACTILE_TIMES),
@@ -304,12 +323,6 @@ def write_case(
             np.save(d / times_name, np.asarray(times, dtype=np.float64))
         for key, arr in recording.extras.items():
             np.save(tmp / f"{key}.npy", np.asarray(arr))
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return final
 
 
@@ -346,9 +359,15 @@ def read_tactile_csv(path: os.PathLike | str) -> TactileCSV:
     """Read the raw-tactile CSV variant (DESIGN.md §2): one file per case."""
     path = Path(path)
     try:
-        text = path.read_text()
+        data = path.read_bytes()
     except OSError as exc:
         raise DataFormatError(path, f"cannot read ({exc})") from exc
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise DataFormatError(path, f"not UTF-8 text: byte {data[exc.start]:#04x} on line {line} "
+                                    f"(offset {exc.start}); save the CSV as UTF-8") from None
     lines = [ln for ln in text.splitlines() if ln.strip()]
     if not lines:
         raise DataFormatError(path, "empty CSV")
@@ -372,6 +391,13 @@ def read_tactile_csv(path: os.PathLike | str) -> TactileCSV:
         taxels = np.array([[float(row[col[c]]) for c in CSV_TAXEL_COLUMNS] for row in rows], dtype=np.float32)
     except ValueError as exc:
         raise DataFormatError(path, f"non-numeric value ({exc})") from exc
+    for name, values in (("time_sec", times[:, None]), ("taxel", taxels)):
+        bad = np.argwhere(~np.isfinite(values))
+        if bad.size:
+            r, c = (int(v) for v in bad[0])
+            column = "time_sec" if name == "time_sec" else CSV_TAXEL_COLUMNS[c]
+            raise DataFormatError(path, f"line {r + 2}, column {column}: {values[r, c]} (expected a finite "
+                                        f"number; {len(bad)} such cell(s))")
     if not np.array_equal(frame_idx, np.arange(len(rows))):
         raise DataFormatError(path, "frame_idx is not 0, 1, 2, ... in row order")
     if len(times) > 1 and not np.all(np.diff(times) > 0):

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from graspstate.data.layout import DataFormatError
 from graspstate.domain import LABELS
 from graspstate.data.validate import CaseCheck, check_dataset
 
@@ -69,7 +70,7 @@ def _range(values: list[float], fmt: str = "{:.0f}") -> str:
 def format_table(rows: list[ObjectSummary]) -> str:
     """Fixed-width table plus a totals line."""
     header = ["object", "cases", *(f"{n}" for n in LABELS), "visual frames", "tactile frames",
-              "camera Hz", "tactile Hz", "tactile from", "broken"]
+              "camera Hz", "tactile Hz", "tactile from", "broken*"]
     body = []
     for r in rows:
         body.append([r.object, str(sum(r.cases_per_label)), *map(str, r.cases_per_label),
@@ -88,14 +89,15 @@ def format_table(rows: list[ObjectSummary]) -> str:
 
 
 def print_info(root: os.PathLike | str, tactile_csv: os.PathLike | str | None = None, out=None) -> int:
-    """Print the table; exit code 1 when the root holds no objects."""
+    """Print the table; a missing or empty root is a :class:`DataFormatError` (one line on stderr)."""
     out = out or sys.stdout
     rows = summarize(root, tactile_csv)
     if not rows:
-        print(f"{root}: no object folders (run `graspstate validate {root}` for details)", file=out)
-        return 1
+        raise DataFormatError(root, f"no object folders (run `graspstate validate {root}` for details)")
     print(f"dataset {root}: {len(rows)} object(s)", file=out)
     print(format_table(rows), file=out)
+    print(f"* broken: from image headers, file names and time lists only (quick); truncated or corrupt JPGs "
+          f"show only in `graspstate validate {root}`, which decodes every frame", file=out)
     if any(r.broken for r in rows):
         print(f"some cases are broken: run `graspstate validate {root}` to list the problems", file=out)
     return 0

@@ -16,6 +16,7 @@ import numpy as np
 from PIL import Image
 from tqdm import tqdm
 
+from graspstate.data.manifest import MANIFEST_JSON, manifest_problems, read_manifest
 from graspstate.data.layout import (
     NOMINAL_TACTILE_HZ,
     NOMINAL_VISUAL_HZ,
@@ -26,6 +27,7 @@ from graspstate.data.layout import (
     CaseName,
     DataFormatError,
     case_csv_path,
+    colour_problem,
     read_image,
     read_tactile_csv,
     times_problem,
@@ -110,9 +112,12 @@ def _image_size(path: Path, decode: bool) -> tuple[int, int]:
         return read_image(path).shape[:2]
     try:
         with Image.open(path) as im:
-            return im.size[1], im.size[0]
+            size, problem = (im.size[1], im.size[0]), colour_problem(im.mode)
     except (OSError, SyntaxError) as exc:
         raise DataFormatError(path, f"unreadable image ({exc})") from exc
+    if problem:
+        raise DataFormatError(path, problem)
+    return size
 
 
 def check_frames(
@@ -128,7 +133,10 @@ def check_frames(
     for p in folder.iterdir():
         if p.suffix.lower() != ".jpg":
             continue
-        if not p.stem.isdigit():
+        if p.suffix != ".jpg":
+            problems.append(Problem(p, "frame file extension must be lower-case .jpg: the loaders read <n>.jpg "
+                                       "and a case-sensitive disk would skip this frame"))
+        elif not p.stem.isdigit():
             problems.append(Problem(p, "frame file name is not a frame number: expected <n>.jpg"))
         else:
             numbered[int(p.stem)] = p
@@ -262,8 +270,7 @@ def check_dataset(
     root = Path(root)
     result = DatasetCheck(root)
     if not root.is_dir():
-        result.problems.append(Problem(root, "dataset root does not exist or is not a folder"))
-        return result
+        raise DataFormatError(root, "dataset root does not exist or is not a folder")
     objects = sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))
     if not objects:
         result.problems.append(Problem(root, "no object folders: expected <root>/<object>/<width>_<force>_<label>/"))
@@ -275,6 +282,14 @@ def check_dataset(
         case_dirs += cases
     for case_dir in tqdm(case_dirs, desc="checking cases", unit="case", disable=not progress):
         result.cases.append(check_case(case_dir, decode=decode, tactile_csv=tactile_csv))
+    try:
+        manifest = read_manifest(root)
+    except ValueError as exc:
+        result.problems.append(Problem(root / MANIFEST_JSON, str(exc).split(": ", 1)[1]))
+        manifest = None
+    if manifest is not None:
+        sizes = {c.path: c.visual.frame_size if c.visual else None for c in result.cases}
+        result.problems += [Problem(p, m) for p, m in manifest_problems(root, manifest, case_dirs, sizes)]
     return result
 
 

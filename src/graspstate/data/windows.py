@@ -94,6 +94,7 @@ class CaseWindows:
     visual: np.ndarray  # [W, m] int64 visual frame indices
     tactile: np.ndarray  # [W, 2m] int64 tactile frame indices
     skipped: int  # candidate windows dropped for too few tactile frames
+    skipped_empty: int = 0  # of those, windows with no tactile frame at all in their time span
 
     def __len__(self) -> int:
         return len(self.starts)
@@ -143,7 +144,7 @@ def windows_at(
     starts, first = starts[keep], first[keep]
     visual = starts[:, None] + s * np.arange(m, dtype=np.int64)[None, :]
     tactile = first[:, None] + s * np.arange(n_tac, dtype=np.int64)[None, :]
-    return CaseWindows(starts, visual, tactile, int((~keep).sum()))
+    return CaseWindows(starts, visual, tactile, int((~keep).sum()), int(((~keep) & (available == 0)).sum()))
 
 
 def case_windows(

@@ -10,8 +10,6 @@ Each file is written under a temporary name and renamed, so a crash never leaves
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +17,7 @@ import torch
 from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
+from graspstate import atomic
 from graspstate.models.base import GraspStateModel
 from graspstate.models.registry import create_model, model_class
 
@@ -26,18 +25,6 @@ WEIGHTS_FILE = "model.safetensors"
 CONFIG_FILE = "config.json"
 FORMAT = "graspstate-model"
 FORMAT_VERSION = 1
-
-
-def _atomic_write(path: Path, write) -> None:
-    """Call ``write(tmp_path)`` then rename ``tmp_path`` onto ``path``."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def save_model(model: GraspStateModel, directory: str | Path, metadata: dict[str, Any] | None = None) -> Path:
@@ -56,8 +43,8 @@ def save_model(model: GraspStateModel, directory: str | Path, metadata: dict[str
         "metadata": metadata or {},
     }
     header = {"format": FORMAT, "model": json.dumps(config, sort_keys=True)}
-    _atomic_write(directory / WEIGHTS_FILE, lambda tmp: save_file(tensors, str(tmp), metadata=header))
-    _atomic_write(directory / CONFIG_FILE, lambda tmp: tmp.write_text(json.dumps(document, indent=2, sort_keys=True) + "\n"))
+    atomic.write_file(directory / WEIGHTS_FILE, lambda tmp: save_file(tensors, str(tmp), metadata=header))
+    atomic.write_file(directory / CONFIG_FILE, lambda tmp: tmp.write_text(json.dumps(document, indent=2, sort_keys=True) + "\n"))
     return directory
 
 
@@ -67,8 +54,8 @@ def read_config(directory: str | Path) -> dict[str, Any]:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: checkpoint config not found (expected {CONFIG_FILE} beside {WEIGHTS_FILE})")
     try:
-        document = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
+        document = json.loads(path.read_bytes())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"{path}: not valid JSON ({exc})") from None
     if not isinstance(document, dict) or document.get("format") != FORMAT:
         raise ValueError(f"{path}: 'format' must be {FORMAT!r}; this is not a graspstate model checkpoint")
@@ -98,15 +85,23 @@ def load_model(directory: str | Path, device: torch.device | str = "cpu") -> Gra
             skeleton = create_model(name, **config)
     except ValueError as exc:
         raise ValueError(f"{directory / CONFIG_FILE}: {exc}") from None
-    with safe_open(str(weights_path), framework="pt") as handle:
-        header = handle.metadata() or {}
+    try:
+        with safe_open(str(weights_path), framework="pt") as handle:
+            header = handle.metadata() or {}
+        tensors = load_file(str(weights_path), device="cpu")
+    except Exception as exc:  # safetensors' own error type: truncated, empty or foreign files
+        raise ValueError(f"{weights_path}: not a readable safetensors file ({exc}); "
+                         f"it is {weights_path.stat().st_size} bytes, truncated or not written by graspstate") from None
     if header.get("model") is not None and json.loads(header["model"]) != document["model"]:
         raise ValueError(
             f"{directory}: {CONFIG_FILE} does not match the config stored in {WEIGHTS_FILE} "
             f"({document['model']} vs {header['model']}); the two files come from different saves"
         )
-    tensors = load_file(str(weights_path), device="cpu")
     _check_tensors(skeleton.state_dict(), tensors, weights_path)
+    bad = [k for k, t in tensors.items() if t.is_floating_point() and not bool(torch.isfinite(t).all())]
+    if bad:
+        raise ValueError(f"{weights_path}: {len(bad)} weight tensor(s) hold NaN or inf (e.g. {bad[0]}); "
+                         "the run that wrote them diverged")
     model = create_model(name, **config)
     model.load_state_dict(tensors, strict=True)
     return model.to(device).eval()

@@ -8,8 +8,6 @@ its output ``logits``; the batch axis is dynamic. Export uses PyTorch's TorchScr
 from __future__ import annotations
 
 import copy
-import os
-import tempfile
 import warnings
 from contextlib import contextmanager
 from pathlib import Path
@@ -19,6 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from graspstate import atomic
 from graspstate.models.base import GraspStateModel
 from graspstate.models.checkpoint import load_model
 from graspstate.models.registry import create_model
@@ -69,32 +68,29 @@ def export_onnx(model: GraspStateModel, path: str | Path, opset: int = DEFAULT_O
     size = sum(p.numel() * p.element_size() for p in model.parameters())
     if size > ONNX_SIZE_LIMIT:
         raise ValueError(f"{model.name}: {size / 2**30:.2f} GiB of weights exceed ONNX's 2 GiB single-file limit")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        with _eval_on_cpu(model) as cpu_model, warnings.catch_warnings():
-            names = input_names(cpu_model)
-            inputs = tuple(x for x in cpu_model.example_inputs(batch_size, device="cpu") if x is not None)
-            # The legacy exporter warns that it is legacy, and about shape checks that it traces as
-            # constants; both are expected here (the shapes other than the batch are fixed).
-            warnings.simplefilter("ignore")
-            torch.onnx.export(
-                _OnnxAdapter(cpu_model),
-                inputs,
-                tmp,
-                dynamo=False,
-                input_names=names,
-                output_names=["logits"],
-                dynamic_axes={name: {0: "batch"} for name in [*names, "logits"]},
-                opset_version=opset,
-            )
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    with atomic.temp_file(path) as tmp:
+        _export_to(model, tmp, opset, batch_size)
+    return Path(path)
+
+
+def _export_to(model: GraspStateModel, tmp: Path, opset: int, batch_size: int) -> None:
+    """Trace ``model`` into the file ``tmp`` (the caller renames it into place)."""
+    with _eval_on_cpu(model) as cpu_model, warnings.catch_warnings():
+        names = input_names(cpu_model)
+        inputs = tuple(x for x in cpu_model.example_inputs(batch_size, device="cpu") if x is not None)
+        # The legacy exporter warns that it is legacy, and about shape checks that it traces as
+        # constants; both are expected here (the shapes other than the batch are fixed).
+        warnings.simplefilter("ignore")
+        torch.onnx.export(
+            _OnnxAdapter(cpu_model),
+            inputs,
+            tmp,
+            dynamo=False,
+            input_names=names,
+            output_names=["logits"],
+            dynamic_axes={name: {0: "batch"} for name in [*names, "logits"]},
+            opset_version=opset,
+        )
 
 
 def onnx_max_abs_error(model: GraspStateModel, path: str | Path, batch_size: int = 2, seed: int = 0) -> float:
@@ -118,11 +114,14 @@ def export_and_verify(
     model: GraspStateModel, path: str | Path, opset: int = DEFAULT_OPSET, tolerance: float = TOLERANCE, batch_size: int = 2
 ) -> float:
     """Export, then check onnxruntime against PyTorch; raise if they differ by more than ``tolerance``."""
-    path = export_onnx(model, path, opset=opset)
-    error = onnx_max_abs_error(model, path, batch_size=batch_size)
-    if not error <= tolerance:
-        path.unlink()  # a model that does not reproduce PyTorch must not be deployed by mistake
-        raise ValueError(f"{path}: onnxruntime differs from PyTorch by {error:.3g} (max abs), more than {tolerance:g}")
+    # Checked on the temporary file: a model that does not reproduce PyTorch is never renamed into
+    # place, and whatever ``path`` held before (a good export) stays.
+    with atomic.temp_file(path) as tmp:
+        _export_to(model, tmp, opset, 1)
+        error = onnx_max_abs_error(model, tmp, batch_size=batch_size)
+        if not error <= tolerance:
+            raise ValueError(f"{path}: onnxruntime differs from PyTorch by {error:.3g} (max abs), more than "
+                             f"{tolerance:g}; nothing was written")
     return error
 
 

@@ -205,6 +205,18 @@ def format_table(profiles: Sequence[ModelProfile]) -> str:
     return "\n".join(lines)
 
 
+def _check_device(device: str) -> None:
+    """A device string torch understands and can use here (a typo or a missing GPU is the user's to fix)."""
+    from graspstate.errors import UserError
+
+    try:
+        kind = torch.device(device).type
+    except RuntimeError as exc:
+        raise UserError("--device", f"{device!r} is not a device torch knows ({exc})") from None
+    if kind == "cuda" and not torch.cuda.is_available():
+        raise UserError("--device", f"{device!r} was requested but torch sees no CUDA device; use cpu")
+
+
 def print_models(
     names: Sequence[str] | None = None,
     repeats: int = 5,
@@ -230,6 +242,8 @@ def print_models(
         raise ValueError("no model accepts these options:\n  " + "\n  ".join(skipped))
     if threads is not None and threads < 1:
         raise ValueError(f"threads: expected >= 1, received {threads}")
+    if timing:
+        _check_device(device)
     previous = torch.get_num_threads()
     try:
         if threads is not None:

@@ -31,6 +31,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from graspstate import atomic
 from graspstate.control.assessor import GraspStateAssessor
 from graspstate.control.experiments import (
     DEFAULT_CONTROLLERS, STARTS, ExperimentConfig, TrialTrace, jpeg_roundtrip, plot_traces, run_assessor, summarise,
@@ -49,14 +50,6 @@ class Interrupted(KeyboardInterrupt):
     def __init__(self, trace: TrialTrace, extras: dict):
         super().__init__("interrupted")
         self.trace, self.extras = trace, extras
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w") as fh:
-        fh.write(text)
-    tmp.replace(path)
 
 
 def _fault(rig: Rig, trace: TrialTrace, extras: dict, message: str) -> None:
@@ -263,14 +256,14 @@ def run_live(rig_config: RigConfig, loaded, objects: Sequence[str] | None = None
                         plot_traces(traces, out / f"{stem}.png", f"{name}, {start} start on the rig "
                                     f"(preset {width:.1f} mm, {force:.0f} N)")
                         pngs.append(str(out / f"{stem}.png"))
-                    _atomic_text(out / f"{stem}.json", json.dumps(traces_all[-len(traces):], indent=1, default=float))
+                    atomic.write_text(out / f"{stem}.json", json.dumps(traces_all[-len(traces):], indent=1, default=float))
     finally:
         result.update({"trials": rows, "summary": summarise(rows) if rows else [], "pngs": pngs,
                        "loop_tick": _tick_stats(ticks), "transports": rig.counters(),
                        "twin": rig.arm.request("stats")["stats"] if rig.is_twin else None})
-        _atomic_text(out / "live.json", json.dumps({**result, "traces": traces_all}, indent=1, default=float))
+        atomic.write_text(out / "live.json", json.dumps({**result, "traces": traces_all}, indent=1, default=float))
         if result["summary"]:
-            _atomic_text(out / "live.md", "# Closed loop on the rig\n\n" + summary_markdown(result["summary"]))
+            atomic.write_text(out / "live.md", "# Closed loop on the rig\n\n" + summary_markdown(result["summary"]))
         if own_rig:
             rig.close()
     return result

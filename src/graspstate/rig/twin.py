@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from graspstate import atomic
 from graspstate.domain import GripperCommand, counts_to_pixels
 from graspstate.hardware import rg2
 from graspstate.control.experiments import encode_jpeg
@@ -365,9 +366,7 @@ def serve_twin(config: TwinConfig, ports_file: Path | str | None = None, duratio
     """Run the twin until Ctrl-C (or ``duration_s``); ``ports_file`` receives the bound ports as JSON."""
     with Twin(config, view=view) as twin:
         if ports_file is not None:
-            tmp = Path(ports_file).with_name(f".{Path(ports_file).name}.tmp")
-            tmp.write_text(json.dumps(twin.ports))
-            tmp.replace(ports_file)
+            atomic.write_text(ports_file, json.dumps(twin.ports))
         print(f"twin serving {config.object}: " + ", ".join(f"{k} {v}" for k, v in twin.ports.items()), flush=True)
         try:
             if duration_s is None:

@@ -19,7 +19,9 @@ trials whose case folder (any label) exists; the manifest is rebuilt from the ca
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
 import io
 import json
 import multiprocessing as mp
@@ -33,35 +35,28 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from graspstate import atomic
+from graspstate.atomic import TMP_PREFIX
+from graspstate.atomic import write_text as atomic_write_text
 from graspstate.cluster import EXECUTORS, ray_map
 from graspstate.config import Config, ConfigError, option
 from graspstate.data.layout import CaseName, format_width, write_case
+from graspstate.data.manifest import MANIFEST_JSON, config_hash, object_hash, read_manifest
 from graspstate.domain import APPROPRIATE, EXCESSIVE, SLIDING
+from graspstate.errors import UserError
 from graspstate.sim.objects import Catalogue, ObjectSpec, load_catalogue
 from graspstate.sim.scene import FINGER_KP, MAX_FORCE_N, MAX_WIDTH_MM, MIN_FORCE_N
 from graspstate.sim.trial import TrialConfig, TrialOutcome, run_trial
 
 CALIBRATION_FORCES = (3.0, 4.5, 6.0, 7.5, 9.0, 11.0, 14.0, 18.0, 25.0, 40.0)
 FINGER_KP_N_PER_MM = FINGER_KP / 1000.0
-MANIFEST_JSON, MANIFEST_CSV, CALIBRATION_JSON = "manifest.json", "manifest.csv", "calibration.json"
+MANIFEST_CSV, CALIBRATION_JSON, LOCK_FILE = "manifest.csv", "calibration.json", ".simulate.lock"
 OUTCOME_EXTRA = "trial_outcome"  # per-case .npy: label, max slip, peak/final deformation, limit, lift, seed
 OUTCOME_FIELDS = ("label", "max_slip_mm", "peak_deformation_mm", "final_deformation_mm",
                   "damage_limit_mm", "final_object_lift_mm", "seed")
 MANIFEST_COLUMNS = ("object", "trial", "case", "seed", "width_mm", "force_n", "target_label", "mechanism",
                     "label", "max_slip_mm", "peak_deformation_mm", "final_deformation_mm",
                     "damage_limit_mm", "final_object_lift_mm", "held_out")
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write to a temporary file beside ``path`` and rename it into place."""
-    fd, tmp = tempfile.mkstemp(prefix=f".tmp-{path.name}-", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def trial_seed(seed: int, object_name: str, index: int) -> int:
@@ -253,17 +248,12 @@ def _trial_job_packed(job: tuple[Path, ObjectSpec, PlannedTrial, int, TrialConfi
 
 def _place_case(root: Path, object_name: str, case: str, files: dict[str, bytes]) -> None:
     """Write a case received from a worker like ``write_case`` does: a hidden folder, then a rename."""
-    obj_dir = root / object_name
-    obj_dir.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{case}-", dir=obj_dir))
-    try:
+    def fill(tmp: Path) -> None:
         for name, data in files.items():
             (tmp / name).parent.mkdir(parents=True, exist_ok=True)
             (tmp / name).write_bytes(data)
-        os.replace(tmp, obj_dir / case)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+
+    atomic.write_dir(root / object_name / case, fill, replace=False)
 
 
 def _row(plan: PlannedTrial, outcome: dict, case: str) -> dict:
@@ -341,25 +331,51 @@ def _calibration_job_indexed(item: tuple[int, tuple]) -> tuple[int, TrialOutcome
     return i, _calibration_job(job)
 
 
-def run_settings(options: GenerateOptions, config: TrialConfig) -> dict:
-    """What must stay the same for a resumed run to add to an existing dataset."""
-    return {"seed": options.seed, "image_size": options.image_size, "trial_config": asdict(config)}
+def run_settings(options: GenerateOptions, config: TrialConfig, specs: list[ObjectSpec] = ()) -> dict:
+    """What must stay the same for a resumed run to add to an existing dataset; ``objects`` maps
+    each object to a hash of its catalogue entry (a changed ``--catalogue`` changes it)."""
+    return {"seed": options.seed, "image_size": options.image_size, "trial_config": asdict(config),
+            "objects": {s.name: object_hash(asdict(s)) for s in specs}}
 
 
-def check_resumable(root: Path, settings: dict) -> None:
+def check_writable_dataset(root: Path) -> dict | None:
+    """The folder's manifest; refuse a folder that holds something but no manifest (a foreign dataset)."""
+    doc = read_manifest(root)
+    if doc is None:
+        ours = {CALIBRATION_JSON, MANIFEST_CSV, LOCK_FILE}  # what a first run writes before its manifest
+        foreign = sorted(p.name for p in root.iterdir() if p.name not in ours and not p.name.startswith("."))
+        if foreign:
+            raise UserError(root, f"holds {len(foreign)} entr{'y' if len(foreign) == 1 else 'ies'} "
+                                  f"(e.g. {foreign[0]!r}) but no {MANIFEST_JSON}: not a dataset written by "
+                                  "graspstate simulate; use an empty or new --out")
+    return doc
+
+
+def check_resumable(root: Path, settings: dict, doc: dict | None = None) -> None:
     """Refuse to mix settings in one dataset: a rerun may add trials or objects, nothing else."""
     path = root / MANIFEST_JSON
-    if not path.exists():
+    doc = read_manifest(root) if doc is None else doc
+    if doc is None:
         return
-    try:
-        previous = json.loads(path.read_text()).get("settings", {})
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"{path}: unreadable manifest ({exc}); move it away to start over") from exc
+    previous = doc["settings"]
+    for name, digest in settings.get("objects", {}).items():
+        old = previous.get("objects", {}).get(name)
+        if old is not None and old != digest:
+            raise UserError(path, f"object {name!r} was generated from a different catalogue entry "
+                                  f"(hash {old} there, {digest} now: a changed --catalogue); "
+                                  "use the same catalogue or a new --out")
     for key, value in settings.items():
-        if key in previous and previous[key] != json.loads(json.dumps(value)):
+        value = json.loads(json.dumps(value))
+        if key != "objects" and key in previous and previous[key] != value:
             what = "trial config" if key == "trial_config" else key
-            raise ValueError(f"{path}: this dataset was generated with a different {what} "
-                             f"({previous[key]} vs {value}); resume with the same settings or use a new --out")
+            if isinstance(value, dict) and isinstance(previous[key], dict):
+                diff = "; ".join(f"{k}: {previous[key].get(k, '<absent>')!r} there, {value.get(k, '<absent>')!r} now"
+                                 for k in sorted(set(value) | set(previous[key]))
+                                 if previous[key].get(k, "<absent>") != value.get(k, "<absent>"))
+            else:
+                diff = f"{previous[key]!r} there, {value!r} now"
+            raise UserError(path, f"this dataset was generated with a different {what} ({diff}); "
+                                  "resume with the same settings or use a new --out")
 
 
 def write_manifest(root: Path, rows: list[dict], split: dict, calibration: dict[str, Calibration],
@@ -369,7 +385,8 @@ def write_manifest(root: Path, rows: list[dict], split: dict, calibration: dict[
     held = set(split["test"])
     for r in rows:
         r["held_out"] = r["object"] in held
-    doc = {"settings": settings, "split": split, "calibration": {k: asdict(v) for k, v in calibration.items()}, "trials": rows}
+    doc = {"format": "graspstate-sim-dataset", "config_hash": config_hash(settings), "settings": settings,
+           "split": split, "calibration": {k: asdict(v) for k, v in calibration.items()}, "trials": rows}
     atomic_write_text(root / MANIFEST_JSON, json.dumps(doc, indent=1))
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(MANIFEST_COLUMNS), lineterminator="\n")
@@ -382,19 +399,47 @@ def simulate(out: os.PathLike | str, objects: list[str] | None = None, options: 
              config: TrialConfig = TrialConfig(), catalogue: Catalogue | None = None) -> list[dict]:
     """Generate (or resume) a simulated GSA dataset under ``out``; returns the manifest rows."""
     root = Path(out)
-    root.mkdir(parents=True, exist_ok=True)
     catalogue = catalogue or load_catalogue()
     specs = catalogue.select(objects)
     held = list(catalogue.held_out if options.held_out is None else options.held_out)
     for name in held:
         catalogue.get(name)  # unknown held-out names fail here, naming the catalogue's objects
     split = {"train": [n for n in catalogue.objects if n not in held], "test": held}
-    settings = run_settings(options, config)
-    check_resumable(root, settings)
+    root.mkdir(parents=True, exist_ok=True)
+    check_writable_dataset(root)  # before the lock file: a foreign folder is left exactly as it was
+    with _dataset_lock(root):
+        return _simulate_locked(root, specs, split, options, config)
+
+
+@contextlib.contextmanager
+def _dataset_lock(root: Path):
+    """One writer per dataset folder: a second ``simulate`` into it is refused, not interleaved."""
+    with open(root / LOCK_FILE, "a") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise UserError(root, "another graspstate simulate is writing into this folder") from None
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _simulate_locked(root: Path, specs: list[ObjectSpec], split: dict, options: GenerateOptions,
+                     config: TrialConfig) -> list[dict]:
+    doc = check_writable_dataset(root)
+    # With the lock held, every temporary here is a killed run's leftover (legacy names included).
+    for stale in sorted(root.glob(f"{TMP_PREFIX}*")) + sorted(root.glob(f"*/{TMP_PREFIX}*")):
+        shutil.rmtree(stale) if stale.is_dir() else stale.unlink()
+    settings = run_settings(options, config, specs)
+    check_resumable(root, settings, doc)
+    if doc is not None:  # objects of earlier runs stay in the manifest, with their hashes
+        settings["objects"] = {**doc["settings"].get("objects", {}), **settings["objects"]}
+    kept = [r for r in (doc or {}).get("trials", []) if r.get("object") not in {s.name for s in specs}]
     cals = calibrate_objects(root, specs, options, config)
     plans = [p for s in specs for p in plan_object(s, cals[s.name], options.trials_per_object, options.seed)]
     by_name = {s.name: s for s in specs}
-    rows, todo = [], []
+    rows, todo = list(kept), []
     for p in plans:
         folder = existing_case(root, p)
         if folder is not None and (folder / f"{OUTCOME_EXTRA}.npy").exists():

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import yaml
 
+from graspstate.errors import UserError
+
 SHAPES = ("box", "cylinder", "ellipsoid")
 CATALOGUE_PATH = Path(__file__).with_name("catalogue.yaml")
 GRAVITY = 9.81
@@ -104,6 +106,10 @@ def _triple(value, where: str) -> tuple[float, float, float]:
     return out  # type: ignore[return-value]
 
 
+class UnknownObjectError(UserError, KeyError):
+    """A name that is not in the catalogue (a KeyError too, for callers that look names up)."""
+
+
 @dataclass(frozen=True)
 class Catalogue:
     """All objects by name plus the default held-out (test) objects."""
@@ -118,7 +124,7 @@ class Catalogue:
 
     def get(self, name: str) -> ObjectSpec:
         if name not in self.objects:
-            raise KeyError(f"unknown object {name!r}; the catalogue has {sorted(self.objects)}")
+            raise UnknownObjectError("catalogue", f"unknown object {name!r}; it has {sorted(self.objects)}")
         return self.objects[name]
 
     def select(self, names: list[str] | None) -> list[ObjectSpec]:

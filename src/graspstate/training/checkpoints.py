@@ -11,40 +11,16 @@ whole so a reader never sees half of it.
 from __future__ import annotations
 
 import json
-import os
 import random
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 import torch
 
+from graspstate import atomic
 from graspstate.models.checkpoint import save_model
 from graspstate.runs import BEST_DIR, LAST_FILE, LAST_INFO, CheckpointMismatchError, check_model_config
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-
-
-def atomic_write(path: Path, write) -> Path:
-    """Call ``write(tmp_path)`` on a temporary name in the same folder, then rename over ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp's 0600 would hide run files from other users
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
-def atomic_write_text(path: Path, text: str) -> Path:
-    return atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
 def capture_rng() -> dict[str, Any]:
@@ -66,9 +42,9 @@ def restore_rng(state: Mapping[str, Any]) -> None:
 def save_last(folder: Path, state: dict[str, Any]) -> Path:
     """Write the resume state atomically, then its sidecar (epoch, step, done)."""
     folder = Path(folder)
-    path = atomic_write(folder / LAST_FILE, lambda tmp: torch.save(state, tmp))
+    path = atomic.write_file(folder / LAST_FILE, lambda tmp: torch.save(state, tmp))
     info = {k: state[k] for k in ("epoch", "step", "done", "global_step") if k in state}
-    atomic_write_text(folder / LAST_INFO, json.dumps(info) + "\n")
+    atomic.write_text(folder / LAST_INFO, json.dumps(info) + "\n")
     return path
 
 
@@ -90,21 +66,8 @@ def load_last(folder: Path, model_config: Mapping[str, Any]) -> dict[str, Any]:
 
 def save_best(folder: Path, model: torch.nn.Module) -> Path:
     """Write the model folder under a temporary name and swap it in place of ``best``."""
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    target = folder / BEST_DIR
-    tmp = Path(tempfile.mkdtemp(prefix=f".{BEST_DIR}.", dir=folder))
-    try:
-        os.chmod(tmp, 0o777 & ~_UMASK)
-        save_model(model, tmp)
-        old = None
-        if target.exists():
-            old = folder / f".{BEST_DIR}.old-{os.getpid()}"
-            os.replace(target, old)
-        os.replace(tmp, target)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return target
+    bad = [k for k, t in model.state_dict().items() if t.is_floating_point() and not bool(torch.isfinite(t).all())]
+    if bad:  # a diverged model must never become the one that is evaluated, exported or deployed
+        raise ValueError(f"{Path(folder) / BEST_DIR}: refusing to save a model with non-finite weights "
+                         f"({len(bad)} tensor(s), e.g. {bad[0]})")
+    return atomic.write_dir(Path(folder) / BEST_DIR, lambda tmp: save_model(model, tmp))

@@ -7,7 +7,10 @@ statistics on the training split; a run folder that already has ``split.json`` /
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -73,13 +76,16 @@ def build_run_data(config: TrainConfig, run_dir: Path | str | None = None, progr
             split = make_split(objects, config.test_objects, config.val_count, config.split_seed, config.test_count)
         except ValueError as err:
             raise DatasetError(f"{root}: {err}") from None
+    # verify: every split's frames are decoded (or cached) here, before the first epoch, so a corrupt
+    # JPG in a validation or test object fails now and not after training
     train, val, test, stats = build_datasets(root, split, config.window_spec(),
                                              config.image_size, config.cache_dir, stats=stats, progress=progress,
                                              start_offsets=config.start_offset, tactile_norm=config.tactile_norm,
-                                             load_visual=uses_visual(config))
+                                             load_visual=uses_visual(config), verify=True)
     check_modalities(config, train, root)
+    report_drops({"train": train, "val": val, "test": test})
     subsets = [stratified_fraction(ds, config.data_fraction, config.split_seed + i) for i, ds in enumerate((train, val, test))]
-    return RunData(*subsets, split=split, stats=stats)
+    return RunData(*subsets, split=split, stats=stats, dataset=dataset_fingerprint(root, (train, val, test)))
 
 
 def check_modalities(config: TrainConfig, dataset, root: Path | str) -> None:
@@ -98,3 +104,29 @@ def uses_visual(config: TrainConfig) -> bool:
     from graspstate.models.registry import build_config
 
     return build_config(config.model, **model_options(config)).uses_visual
+
+
+def report_drops(splits: dict[str, Any], out=None) -> None:
+    """Print, per split, the windows each alignment rule dropped (nothing is dropped silently)."""
+    out = out or sys.stdout
+    for name, ds in splits.items():
+        lines = ds.report.dropped()
+        if lines:
+            print(f"{name} split ({ds.report.cases} case(s), {ds.report.windows} window(s) kept) dropped: "
+                  + "; ".join(lines), file=out)
+
+
+def dataset_fingerprint(root: Path, datasets) -> dict[str, Any]:
+    """What a resumed run must find again: the cases and window counts of its splits (not the path),
+    and the manifest's config hash when the dataset has one."""
+    from graspstate.data.manifest import read_manifest
+
+    cases = sorted(f"{split}:{s.ref.key}:{int((ds.window_case == i).sum())}"
+                   for split, ds in zip(("train", "val", "test"), datasets) for i, s in enumerate(ds.sources))
+    try:
+        manifest = read_manifest(root) or {}
+    except ValueError:
+        manifest = {}
+    text = json.dumps({"cases": cases, "config_hash": manifest.get("config_hash")}, sort_keys=True)
+    return {"hash": hashlib.sha256(text.encode()).hexdigest()[:16], "cases": len(cases),
+            "windows": int(sum(len(ds) for ds in datasets))}

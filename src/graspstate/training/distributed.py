@@ -15,6 +15,8 @@ from typing import Any, Iterator
 import torch
 import torch.distributed as dist
 
+from graspstate.errors import UserError
+
 
 @dataclass(frozen=True)
 class DistContext:
@@ -64,7 +66,9 @@ class DistContext:
 def resolve_device(requested: str, local_rank: int = 0) -> torch.device:
     """``auto`` picks CUDA when present (one GPU per local rank), else the CPU."""
     if requested == "cuda" and not torch.cuda.is_available():
-        raise RuntimeError("device: 'cuda' was requested but torch sees no CUDA device; use 'auto' or 'cpu'")
+        raise UserError("device", "'cuda' was requested but torch sees no CUDA device "
+                                  f"(torch {torch.__version__}, CUDA build: {torch.version.cuda or 'no'}); "
+                                  "use 'auto' or 'cpu'")
     if requested == "cuda" or (requested == "auto" and torch.cuda.is_available()):
         torch.cuda.set_device(local_rank)
         return torch.device("cuda", local_rank)

@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 from torch import nn
 
+from graspstate import atomic
 from graspstate.models.profile import count_flops, count_parameters, forward_seconds
 from graspstate.runs import CONFIG_FILE, load_best_model, read_run_config
-from graspstate.training import checkpoints as ckpt
 from graspstate.training.config import TrainConfig
 from graspstate.training.data_setup import build_run_data
 from graspstate.training.distributed import resolve_device
@@ -101,8 +101,8 @@ def evaluate_run(run: Path | str, data: Path | str | None = None, split: str = "
     extra = {"run": str(run), "model": config.model, "split": split, "windows": metrics.count,
              "objects": ", ".join(getattr(run_data.split, split, ()) or ()), "device": str(device)}
     report = {**extra, "metrics": metrics.to_dict(), "cost": cost.to_dict(), "confusion_png": str(figure)}
-    ckpt.atomic_write_text(run / f"eval_{split}.json", json.dumps(report, indent=2) + "\n")
-    ckpt.atomic_write_text(run / f"eval_{split}.md", format_markdown(f"Evaluation of {run.name} on {split}",
+    atomic.write_text(run / f"eval_{split}.json", json.dumps(report, indent=2) + "\n")
+    atomic.write_text(run / f"eval_{split}.md", format_markdown(f"Evaluation of {run.name} on {split}",
                                                                      metrics, cost, extra))
     return report
 

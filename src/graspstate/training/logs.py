@@ -14,8 +14,8 @@ import json
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from graspstate.atomic import write_text as atomic_write_text
 from graspstate.runs import METRICS_CSV, METRICS_JSONL
-from graspstate.training.checkpoints import atomic_write_text
 
 
 

@@ -27,9 +27,11 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, Sampler
 from tqdm.auto import tqdm
 
+from graspstate import atomic
 from graspstate.data.dataset import AugmentedWindows
 from graspstate.domain import LABELS
 from graspstate.models.checkpoint import load_model
+from graspstate.errors import UserError
 from graspstate.models.blocks import xavier_init  # the paper's init: Xavier-uniform weights, zero biases
 from graspstate.runs import BEST_DIR, CHECKPOINT_DIR, CONFIG_FILE, LAST_FILE, RESULT_FILE
 from graspstate.runs import CheckpointMismatchError, check_model_config, config_differences
@@ -50,6 +52,27 @@ class DatasetError(ValueError):
     """A split cannot be trained or scored on (empty, or a class missing from training)."""
 
 
+class DivergedError(UserError):
+    """The loss, a gradient or a weight stopped being a finite number: training cannot go on."""
+
+
+class NonFiniteStep(ArithmeticError):
+    """Raised by :func:`train_step` before the optimiser step when the loss or gradient is not finite."""
+
+    def __init__(self, loss: float, grad_norm: float | None):
+        self.loss, self.grad_norm = loss, grad_norm
+        super().__init__(f"loss {loss}, gradient norm {grad_norm}")
+
+
+def _all_ranks_agree(flag: bool) -> bool:
+    """True on every rank when ``flag`` is true on every rank (so all ranks stop at the same step)."""
+    if not (torch.distributed.is_available() and torch.distributed.is_initialized()):
+        return flag
+    t = torch.tensor([0.0 if flag else 1.0], device="cuda" if torch.distributed.get_backend() == "nccl" else "cpu")
+    torch.distributed.all_reduce(t, op=torch.distributed.ReduceOp.MAX)
+    return bool(t.item() == 0.0)
+
+
 @dataclass
 class RunData:
     """The three splits of one run, plus what the run folder records about them."""
@@ -59,6 +82,7 @@ class RunData:
     test: Dataset
     split: Any = None  # data.splits.Split, saved as split.json
     stats: Any = None  # data.normalize.ChannelStats, saved as stats.json
+    dataset: dict | None = None  # {"hash", "cases", "windows"}: what --resume must find again
 
 
 @dataclass
@@ -205,9 +229,25 @@ def train_step(net: nn.Module, batch, optimizer: torch.optim.Optimizer, scaler: 
     with torch.autocast(device.type, enabled=amp):
         loss = loss_fn(net(visual, tactile), label)
     scaler.scale(loss).backward()
+    value = float(loss.detach())
+    # Without AMP a non-finite gradient is divergence; with AMP the scaler skips such steps itself.
+    grad_norm = None if amp else float(torch.nn.utils.get_total_norm(
+        [p.grad for p in net.parameters() if p.grad is not None]))
+    if not _all_ranks_agree(math.isfinite(value) and (grad_norm is None or math.isfinite(grad_norm))):
+        raise NonFiniteStep(value, grad_norm)  # before the step: the weights stay as they were
     scaler.step(optimizer)
     scaler.update()
-    return float(loss.detach()), int(label.shape[0])
+    return value, int(label.shape[0])
+
+
+def non_finite_weights(model: nn.Module) -> tuple[int, int]:
+    """(non-finite, total) floating-point values among the model's weights and buffers."""
+    bad = total = 0
+    for t in model.state_dict().values():
+        if t.is_floating_point():
+            bad += int((~torch.isfinite(t)).sum())
+            total += t.numel()
+    return bad, total
 
 
 @torch.no_grad()
@@ -252,6 +292,17 @@ def score_shards(model: nn.Module, ds: Dataset, ctx: DistContext, batch_size: in
         trues, preds = predict(model, loader, device, amp, progress, desc)
     parts = ctx.gather((trues, preds))
     return compute_metrics(np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
+
+
+def _check_resume_dataset(saved: dict | None, current: dict | None, config: TrainConfig, where: Path) -> None:
+    """``--data`` may move (a new path), but a resumed run must find the same cases and windows."""
+    if saved is None or current is None or saved.get("hash") == current.get("hash"):
+        return
+    raise CheckpointMismatchError(
+        f"{where}: resumed with a different dataset: the run was trained on {saved.get('cases')} case(s) / "
+        f"{saved.get('windows')} window(s) (fingerprint {saved.get('hash')}), --data {config.data} has "
+        f"{current.get('cases')} / {current.get('windows')} ({current.get('hash')}); use the run's own "
+        "dataset or start a new run")
 
 
 def _check_resume_config(saved: dict[str, Any], config: TrainConfig, where: Path) -> None:
@@ -317,6 +368,7 @@ class Trainer:
             saved = self.ctx.broadcast(ckpt.load_last(self.ckpt_dir, self.model.config) if self.ctx.is_main else None)
             try:
                 _check_resume_config(saved["train_config"], self.config, last)
+                _check_resume_dataset(saved.get("dataset"), self.data.dataset, self.config, last)
                 problem = None
             except CheckpointMismatchError as err:
                 problem = f"rank {self.ctx.rank}: {err}"
@@ -336,7 +388,7 @@ class Trainer:
             ckpt.restore_rng(saved["rng"])
         if self.ctx.is_main:
             self.out.mkdir(parents=True, exist_ok=True)
-            ckpt.atomic_write_text(self.out / CONFIG_FILE, self.config.to_yaml())
+            atomic.write_text(self.out / CONFIG_FILE, self.config.to_yaml())
             if self.data.split is not None:
                 self.data.split.save(self.out / "split.json")
             if self.data.stats is not None:
@@ -351,6 +403,7 @@ class Trainer:
                 "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
                 "scaler": self.scaler.state_dict(), "model_config": self.model.config,
                 "train_config": self.config.to_dict(), "rng": ckpt.capture_rng(), **state,
+                "dataset": self.data.dataset,
             })
 
     # --------------------------------------------------------------------------- epochs
@@ -373,7 +426,13 @@ class Trainer:
         bar = tqdm(batches, desc=f"epoch {epoch + 1}", total=total, initial=st.step, leave=False,
                    disable=not self.progress)
         for batch in bar:
-            loss, count = train_step(self.net, batch, self.optimizer, self.scaler, self.loss_fn, self.device, self.amp)
+            try:
+                loss, count = train_step(self.net, batch, self.optimizer, self.scaler, self.loss_fn, self.device,
+                                         self.amp)
+            except NonFiniteStep as bad:
+                what = (f"the loss is {bad.loss}" if not math.isfinite(bad.loss)
+                        else f"the gradient norm is {bad.grad_norm}")
+                raise self._diverged(f"at epoch {epoch + 1}, batch {st.step + 1}: {what}") from None
             st.step += 1
             st.global_step += 1
             st.epoch_loss_sum += loss * count
@@ -383,6 +442,14 @@ class Trainer:
                 self._save_last()
         loss_sum, samples = self.ctx.sum([st.epoch_loss_sum, st.epoch_samples])
         return loss_sum / max(samples, 1), int(samples)
+
+    def _diverged(self, where: str) -> DivergedError:
+        cfg = self.config
+        last = self.ckpt_dir / ckpt.LAST_FILE
+        kept = f"the last good state is {last}" if last.exists() else "no checkpoint was written"
+        return DivergedError(self.out, f"training diverged {where} (not a finite number); nothing from this "
+                                       f"step was saved and {kept}. Lower lr (now {cfg.lr:g}) or weight_decay "
+                                       f"(now {cfg.weight_decay:g}), or use another seed")
 
     def _validate(self) -> Metrics:
         return score_shards(self.model, self.data.val, self.ctx, 2 * self.config.batch_size, self.device, self.amp,
@@ -398,6 +465,9 @@ class Trainer:
                 break
             started = time.perf_counter()
             train_loss, train_windows = self._train_epoch(epoch)
+            bad, total = non_finite_weights(self.model)
+            if bad:
+                raise self._diverged(f"in epoch {epoch + 1}: {bad} of {total} weights are no longer finite")
             val = self._validate()
             record = {"epoch": epoch + 1, "train_loss": train_loss, "train_windows": train_windows,
                       "train_windows_per_rank": train_windows // self.ctx.world_size,
@@ -442,7 +512,9 @@ class Trainer:
         result = {"best_epoch": self.state.best_epoch, "best_val_f1": self.state.best_f1,
                   "epochs_run": self.state.epoch, "world_size": self.ctx.world_size,
                   "device": str(self.device), "test": test.to_dict()}
-        ckpt.atomic_write_text(self.out / RESULT_FILE, json.dumps(result, indent=2) + "\n")
         plot_confusion(np.array(test.confusion), self.out / "confusion_test.png",
                        title=f"{self.config.model} test (best epoch {self.state.best_epoch})")
+        # result.json last: it marks the run done (a sweep reuses a finished column), so a run killed
+        # before it redoes the final test and writes every output (found by benchmarks/fault_injection.py)
+        atomic.write_text(self.out / RESULT_FILE, json.dumps(result, indent=2) + "\n")
         return test

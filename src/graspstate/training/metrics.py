@@ -14,6 +14,7 @@ from typing import Sequence
 
 import numpy as np
 
+from graspstate import atomic
 from graspstate.domain import LABELS
 
 
@@ -142,11 +143,7 @@ def plot_confusion(cm: np.ndarray, path: str | Path, title: str = "",
         if title:
             ax.set_title(title, fontsize=10)
         fig.tight_layout()
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp.png")
-        fig.savefig(tmp, format="png")
-        tmp.replace(path)
+        path = atomic.write_file(path, lambda tmp: fig.savefig(tmp, format="png"))
     finally:
         plt.close(fig)
     return path

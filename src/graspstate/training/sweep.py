@@ -22,12 +22,12 @@ from typing import Any, Callable
 
 import numpy as np
 
+from graspstate import atomic
 from graspstate.cluster import EXECUTORS, ray_map
 from graspstate.config import Config, option
 from graspstate.domain import PAPER_SIZES_M
 from graspstate.models.profile import count_parameters_of
 from graspstate.runs import CONFIG_FILE, RESULT_FILE
-from graspstate.training import checkpoints as ckpt
 from graspstate.training.api import train
 from graspstate.training.config import ConfigError, TrainConfig
 from graspstate.training.data_setup import model_options
@@ -229,10 +229,10 @@ def sweep(base: TrainConfig, tables: list[str], out: Path | str, scale: SweepSca
                             "precision": test["precision"], "recall": test["recall"], "f1": test["f1"],
                             "size": size})
         md, csv_text = render_table(table, columns, scale)
-        written[name] = ckpt.atomic_write_text(out / f"{name}.md", md)
-        ckpt.atomic_write_text(out / f"{name}.csv", csv_text)
+        written[name] = atomic.write_text(out / f"{name}.md", md)
+        atomic.write_text(out / f"{name}.csv", csv_text)
         summary_md.append(md)
-    ckpt.atomic_write_text(out / "sweep.md", "\n".join(summary_md))
+    atomic.write_text(out / "sweep.md", "\n".join(summary_md))
     return written
 
 
