@@ -166,6 +166,6 @@ def evaluate_on_dataset(run: Path, config: TrainConfig, data: Path | str, progre
     text = format_markdown(f"Evaluation of {run.name} on every case of {data}", metrics, cost, extra)
     text += "\n| object | windows | accuracy | F1 |\n|---|---|---|---|\n" + "".join(
         f"| {k} | {m.count} | {100 * m.accuracy:.1f} | {100 * m.f1:.1f} |\n" for k, m in objects.items())
-    ckpt.atomic_write_text(run / f"eval_{tag}.json", json.dumps(report, indent=2) + "\n")
-    ckpt.atomic_write_text(run / f"eval_{tag}.md", text)
+    atomic.write_text(run / f"eval_{tag}.json", json.dumps(report, indent=2) + "\n")
+    atomic.write_text(run / f"eval_{tag}.md", text)
     return report
