@@ -198,8 +198,11 @@ def test_simulate_refuses_a_changed_catalogue(generated, tmp_path, capsys):
 
     root = _copy(generated, tmp_path)
     before = _listing(root)
-    text = CATALOGUE_PATH.read_text().replace("mass_kg: 0.20, young_pa: 1.8e4", "mass_kg: 0.30, young_pa: 1.8e4")
-    (tmp_path / "cat.yaml").write_text(text)
+    import yaml
+
+    doc = yaml.safe_load(CATALOGUE_PATH.read_text())
+    doc["objects"]["cake_box"]["mass_kg"] = float(doc["objects"]["cake_box"]["mass_kg"]) * 1.5  # a changed entry
+    (tmp_path / "cat.yaml").write_text(yaml.safe_dump(doc))
     code = main(["simulate", "--out", str(root), "--objects", "cake_box", "--trials-per-object", "3",
                  "--image-size", "16", "--no-progress", "--catalogue", str(tmp_path / "cat.yaml")])
     err = capsys.readouterr().err
