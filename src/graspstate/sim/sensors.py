@@ -324,7 +324,7 @@ def gl_backend() -> type:
         except RenderingUnavailable:
             raise
         except Exception as exc:  # noqa: BLE001 - every backend failure is reported below
-            errors.append(f"{name}: {type(exc).__name__}: {exc}")
+            errors.append(f"MUJOCO_GL={name!r}: {type(exc).__name__}: {exc}")
     else:
         raise RenderingUnavailable(
             "no offscreen OpenGL backend for the wrist camera (tried " + "; ".join(errors) + "). "
