@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from graspstate import atomic
 from graspstate.data.layout import LABELS, list_cases
 from graspstate.data.sources import tactile_stream
 from graspstate.sim.sensor_fit import trial_statistics
@@ -143,7 +144,7 @@ def plot_courses(result: dict, path: Path) -> Path:
     axes[0][0].set_ylabel("mean over taxels (pixel / 255)")
     axes[0][-1].legend(fontsize=7, ncol=2)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, format="png")
     plt.close(fig)
     return path
 
@@ -156,9 +157,7 @@ def run_compare(sim_root: os.PathLike | str, real_root: os.PathLike | str, out: 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     png = out / "compare_timecourse.png"
-    tmp = out / f".{png.name}.tmp-{os.getpid()}.png"
-    plot_courses(result, tmp)
-    os.replace(tmp, png)
+    atomic.write_file(png, lambda tmp: plot_courses(result, tmp))
     result["timecourse_png"] = str(png)
     write_json(out / "compare.json", result)
     write_text(out / "compare.md", format_markdown(result) + f"\n![time courses]({png.name})\n")
