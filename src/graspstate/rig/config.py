@@ -15,6 +15,7 @@ from typing import Any
 
 import yaml
 
+from graspstate.domain import CAMERA_HZ, TACTILE_HZ
 from graspstate.rig.twin import TwinConfig
 
 
@@ -87,8 +88,8 @@ class ProtocolSettings:
     lift_mm: float = 20.0
     lift_speed_mm_s: float = 10.0
     hold_s: float = 0.2
-    camera_hz: float = 30.0
-    tactile_hz: float = 60.0
+    camera_hz: float = CAMERA_HZ
+    tactile_hz: float = TACTILE_HZ
 
     def __post_init__(self) -> None:
         if not 0 <= self.close_at_s < self.lift_at_s:
