@@ -9,7 +9,9 @@ Prints, all measured now on this machine (so the ratios compare like with like):
 - both again with the FLOPs that touch real input only: the counter also charges kernel taps that
   fall on zero padding (two thirds of conv4/conv5, which see one frame through a 3-frame kernel),
   and oneDNN skips those, so the counted rate can exceed the matmul rate;
-- the same two with PyTorch's own convolution dispatch (the baseline this package improves on);
+- the same two for the same network as plain PyTorch (``conv.stock_copy`` under
+  ``onednn_conv(False)``: ``nn.Conv3d`` with contiguous weights and inputs, ``nn.Linear``), the
+  baseline this package improves on;
 - the compact model's batch-1 latency (target <= 5 ms), at 1 thread and at the default threads,
   and its speed-up over C3D-VTFN.
 
@@ -26,7 +28,7 @@ import argparse
 import torch
 
 from graspstate.models import create_model
-from graspstate.models.conv import onednn_conv
+from graspstate.models.conv import onednn_conv, stock_copy
 from graspstate.models.profile import count_flops, forward_seconds, matmul_flop_rate, unpadded_flops
 
 THROUGHPUT_TARGET = 0.80  # share of the matmul rate at batch 8
@@ -60,12 +62,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     floor = flops / rate
 
-    paths = [("graspstate Conv3d (oneDNN)", True)] + ([] if args.skip_baseline else [("PyTorch stock dispatch", False)])
+    paths = [("graspstate kernels (per-shape oneDNN)", True)]
+    paths += [] if args.skip_baseline else [("plain PyTorch network (stock dispatch)", False)]
     missed = []
+    plain = None if args.skip_baseline else stock_copy(model)
     for label, enabled in paths:
+        net = model if enabled else plain
         with onednn_conv(enabled):
-            batch8 = forward_seconds(model, 8, args.repeats)
-            batch1 = forward_seconds(model, 1, args.repeats)
+            batch8 = forward_seconds(net, 8, args.repeats)
+            batch1 = forward_seconds(net, 1, args.repeats)
         achieved = 8 * flops / batch8
         share, multiple = achieved / rate, batch1 / floor
         print(f"\n[{label}]")

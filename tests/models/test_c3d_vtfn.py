@@ -159,16 +159,16 @@ def test_fast_conv_matches_reference_and_trains():
     from torch.utils.flop_counter import FlopCounterMode
 
     torch.manual_seed(0)
-    conv = Conv3d(4, 6, 3, padding=1)
-    x = torch.randn(1, 4, 3, 9, 9, requires_grad=True)
+    conv = Conv3d(16, 32, 3, padding=1)  # 3.5 M multiply-adds: the direct kernel's side of the rule
+    x = torch.randn(1, 16, 4, 8, 8, requires_grad=True)
     reference = F.conv3d(x, conv.weight.contiguous(), conv.bias, padding=1)
     with FlopCounterMode(display=False) as counter, torch.no_grad():
         fast = conv(x)
-    assert "aten.mkldnn_convolution" in {str(op) for op in counter.get_flop_counts()["Global"]}
+    assert "mkldnn._convolution_pointwise" in {str(op) for op in counter.get_flop_counts()["Global"]}
     assert torch.allclose(fast, reference, atol=1e-5)
     with FlopCounterMode(display=False) as counter:
         trained = conv(x)  # with autograd: PyTorch's own dispatch and backward
-    assert "aten.mkldnn_convolution" not in {str(op) for op in counter.get_flop_counts()["Global"]}
+    assert {str(op) for op in counter.get_flop_counts()["Global"]} == {"aten.convolution"}
     assert torch.allclose(trained, reference, atol=1e-5)
     trained.sum().backward()
     assert x.grad is not None and conv.weight.grad is not None
@@ -190,6 +190,6 @@ def test_onednn_switch_gives_the_same_outputs():
     fast, fast_ops = run()
     with onednn_conv(False):
         stock, stock_ops = run()
-    assert "aten.mkldnn_convolution" in fast_ops and "aten.convolution" not in fast_ops
-    assert "aten.mkldnn_convolution" not in stock_ops
+    assert "mkldnn._convolution_pointwise" in fast_ops  # and stock dispatch for the tiny convs
+    assert not {op for op in stock_ops if op.startswith("mkldnn")}
     assert torch.allclose(fast, stock, atol=1e-5)

@@ -5,9 +5,15 @@ from __future__ import annotations
 from collections import OrderedDict
 from typing import Sequence
 
+import torch
 from torch import nn
 
-from graspstate.models.conv import Conv3d
+from graspstate.models.conv import Conv3d, Linear, fast_inference
+
+# In CPU inference a leading run of blocks whose activations at this batch exceed CHUNK_BYTES runs a
+# few samples at a time, so each layer reads its input while it is still in cache: conv1 + pool1
+# of C3D-VTFN (16 MB of conv1 output per sample) took 52 ms per batch of 8 this way, 128 ms at once.
+CHUNK_BYTES = 16 * 2**20
 
 
 def _out_size(size: int, kernel: int, stride: int, padding: int) -> int:
@@ -33,8 +39,10 @@ class Conv3dStack:
 
     def __init__(self, in_shape: tuple[int, int, int, int], source: str) -> None:
         self.shape = tuple(in_shape)
+        self.in_shape = self.shape
         self.source = source
         self._layers: OrderedDict[str, nn.Module] = OrderedDict()
+        self._sizes: list[int] = []  # elements of each layer's output for one sample
 
     def conv(
         self,
@@ -53,6 +61,7 @@ class Conv3dStack:
         self._layers[f"{name}_relu"] = nn.ReLU(inplace=True)
         sizes = [_out_size(n, k[i], s[i], p[i]) for i, n in enumerate(sizes)]
         self._set_shape((out_channels, *sizes), name)
+        self._sizes += [self.numel] * (3 if batch_norm else 2)
         return self
 
     def pool(
@@ -67,6 +76,7 @@ class Conv3dStack:
         self._layers[name] = nn.MaxPool3d(tuple(k), stride=tuple(s), padding=tuple(p))
         sizes = [_out_size(n, k[i], s[i], p[i]) for i, n in enumerate(sizes)]
         self._set_shape((channels, *sizes), name)
+        self._sizes.append(self.numel)
         return self
 
     def _set_shape(self, shape: tuple[int, ...], layer: str) -> None:
@@ -81,8 +91,83 @@ class Conv3dStack:
             n *= s
         return n
 
-    def build(self) -> nn.Sequential:
-        return nn.Sequential(self._layers)
+    def build(self) -> "ConvStack":
+        return ConvStack(self._layers, self.in_shape, self._sizes)
+
+
+def chunk_plan(batch: int, segment_bytes: Sequence[int], limit: int | None = None) -> tuple[int, int]:
+    """``(segments, samples)``: run the first ``segments`` segments ``samples`` at a time.
+
+    ``segment_bytes`` is the largest activation of each segment (the layers up to and including a
+    pool) for one sample. The leading segments whose activations at ``batch`` exceed ``limit``
+    (default ``CHUNK_BYTES``) are chunked, as many samples at a time as fit in it (at least one);
+    ``(0, batch)`` means run everything at once.
+    """
+    limit = CHUNK_BYTES if limit is None else limit
+    heavy = 0
+    while heavy < len(segment_bytes) and segment_bytes[heavy] * batch > limit:
+        heavy += 1
+    samples = max(1, limit // max(segment_bytes[:heavy])) if heavy else batch
+    return (0, batch) if samples >= batch else (heavy, samples)
+
+
+class ConvStack(nn.Sequential):
+    """An ``nn.Sequential`` of 3D conv / batch-norm / ReLU / pool layers, faster in CPU inference.
+
+    In float32 CPU inference (eval mode, no autograd, see ``conv.fast_inference``) a conv followed
+    by its ReLU runs as one call (the ReLU applied as the output is written), and the leading blocks
+    with large activations run a few samples at a time (``chunk_plan``). Per sample the maths is
+    the same, so the outputs equal the plain ``nn.Sequential`` ones to float32 rounding. In training,
+    on other devices, while exporting, and for layers with hooks it is the plain ``nn.Sequential``.
+    """
+
+    def __init__(self, layers: OrderedDict[str, nn.Module], in_shape: tuple[int, ...], sizes: Sequence[int]) -> None:
+        super().__init__(layers)
+        self.in_shape = tuple(in_shape)
+        ends, largest, biggest = [], [], 0
+        for i, (layer, size) in enumerate(zip(layers.values(), sizes)):
+            biggest = max(biggest, size * 4)  # float32
+            if isinstance(layer, nn.MaxPool3d) or i == len(sizes) - 1:
+                ends.append(i + 1)
+                largest.append(biggest)
+                biggest = 0
+        self._segment_ends, self._segment_bytes = ends, largest
+        values = list(layers.values())
+        self._fusable = any(isinstance(a, Conv3d) and isinstance(b, nn.ReLU) for a, b in zip(values, values[1:]))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.training or not fast_inference(x, self.parameters()):
+            return super().forward(x)
+        heavy, samples = (0, x.shape[0])
+        if tuple(x.shape[1:]) == self.in_shape:
+            heavy, samples = chunk_plan(x.shape[0], self._segment_bytes)
+        if not (heavy or self._fusable):
+            return super().forward(x)
+        layers = tuple(self._modules.values())
+        start = 0
+        if heavy:
+            start = self._segment_ends[heavy - 1]
+            x = torch.cat([_run(layers[:start], part) for part in x.split(samples)])
+        return _run(layers[start:], x)
+
+
+def _run(layers: Sequence[nn.Module], x: torch.Tensor) -> torch.Tensor:
+    """Apply ``layers`` in order, a conv and the ReLU after it as one fused call."""
+    i = 0
+    while i < len(layers):
+        layer = layers[i]
+        after = layers[i + 1] if i + 1 < len(layers) else None
+        if isinstance(layer, Conv3d) and isinstance(after, nn.ReLU) and not _hooked(layer) and not _hooked(after):
+            x = layer.forward_relu(x)
+            i += 2
+        else:
+            x = layer(x)
+            i += 1
+    return x
+
+
+def _hooked(module: nn.Module) -> bool:
+    return bool(module._forward_hooks or module._forward_pre_hooks)
 
 
 def mlp(sizes: Sequence[int], dropout: float = 0.0, final_activation: bool = True) -> nn.Sequential:
@@ -90,7 +175,7 @@ def mlp(sizes: Sequence[int], dropout: float = 0.0, final_activation: bool = Tru
     layers: OrderedDict[str, nn.Module] = OrderedDict()
     count = len(sizes) - 1
     for i in range(count):
-        layers[f"fc{i}"] = nn.Linear(sizes[i], sizes[i + 1])
+        layers[f"fc{i}"] = Linear(sizes[i], sizes[i + 1])
         if i < count - 1 or final_activation:
             layers[f"relu{i}"] = nn.ReLU(inplace=True)
             if dropout > 0:
