@@ -88,14 +88,9 @@ def linear_kernel(rows: int, in_features: int, out_features: int) -> str:
 
 # Registered where the ops are introduced: any FlopCounterMode (models.profile, or a caller's own)
 # must count the oneDNN calls made directly, or CPU FLOPs would read as zero.
-@register_flop_formula(torch.ops.aten.mkldnn_convolution)
-def _mkldnn_conv_flop(x_shape, w_shape, _bias, _padding, _stride, _dilation, _groups, out_shape=None, **kwargs) -> int:
-    """Let PyTorch's FLOP counter see the oneDNN convolutions ``Conv3d`` calls directly on CPU."""
-    return conv_flop_count(x_shape, w_shape, out_shape, transposed=False)
-
-
 @register_flop_formula(torch.ops.mkldnn._convolution_pointwise)
 def _pointwise_conv_flop(x_shape, w_shape, *args, out_shape=None, **kwargs) -> int:
+    """Let PyTorch's FLOP counter see the oneDNN convolutions ``Conv3d`` calls directly on CPU."""
     return conv_flop_count(x_shape, w_shape, out_shape, transposed=False)
 
 
