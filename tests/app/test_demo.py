@@ -14,7 +14,7 @@ from tests.conftest import shared_dir
 
 TINY = dict(train_objects=2, val_objects=1, held_out=("tofu_box",), trials_per_object=3, image_size=16, workers=1,
             trial={"lift_mm": 10.0, "hold_s": 0.05}, model_width=4, epochs=1, batch_size=32,
-            controllers=("paper-corrected",), starts=("excessive",), progress=False)
+            controllers=("paper-corrected",), starts=("excessive",), loop_draws=1, progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -133,3 +133,12 @@ def test_demo_config_validation_and_yaml(tmp_path):
     assert DemoConfig().augment is True
     with pytest.raises(ValueError, match="model_options"):
         DemoConfig(model_options={"width": 4})
+
+
+def test_the_loop_runs_several_draws_per_preset_unless_told():
+    """One scene/sensor draw per object and start decided the loop's figures by luck (docs/control.md)."""
+    assert DemoConfig().experiment_config().draws == 4
+    assert DemoConfig(loop_draws=2, seed=3).experiment_config().draws == 2
+    assert DemoConfig(loop_draws=2, control={"draws": 5}).experiment_config().draws == 5  # control overrides win
+    with pytest.raises(ValueError, match="loop_draws"):
+        DemoConfig(loop_draws=0)

@@ -14,7 +14,9 @@ from graspstate.control.experiments import (
     TrialTrace,
     compare_on_object,
     run_assessor,
+    run_batch,
     run_closed_loop,
+    session_seed,
     summarise,
     summary_markdown,
 )
@@ -140,3 +142,37 @@ def test_presets_and_bad_inputs():
         ExperimentConfig.from_dict({"sliding_force": 3})
     with pytest.raises(FileNotFoundError, match="not a training run folder"):
         load_run(Path("/nonexistent/run"))
+
+
+def test_session_seeds_are_one_per_object_start_and_draw():
+    seeds = {(o, s, d): session_seed(0, o, s, d) for o in ("tofu_box", "yogurt_cup") for s in ("sliding", "excessive")
+             for d in range(3)}
+    assert len(set(seeds.values())) == len(seeds)  # no two trials share a scene and sensor draw
+    assert session_seed(0, "tofu_box", "sliding", 1) == seeds[("tofu_box", "sliding", 1)]  # a pure function
+    assert session_seed(1, "tofu_box", "sliding") != seeds[("tofu_box", "sliding", 0)]
+    with pytest.raises(ValueError, match="start must be one of"):
+        session_seed(0, "tofu_box", "gentle")
+    with pytest.raises(ValueError, match="draw must be in"):
+        session_seed(0, "tofu_box", "sliding", -1)
+    with pytest.raises(ValueError, match="draws"):
+        ExperimentConfig(draws=0)
+
+
+def test_batch_draws_each_object_and_start_its_own_grasp_shared_by_the_controllers(tmp_path):
+    """The demo's seeds 1-2 regressed because one seed gave every trial of a batch the same sensor
+    draw (docs/control.md, "One draw per seed"): each (object, start, draw) now has its own."""
+    result = run_batch("unused", ["yogurt_cup", "tofu_box"], ["sliding"], ["paper"], tmp_path,
+                       ExperimentConfig(jpeg_quality=None, draws=2), TrialConfig(lift_mm=2.0, hold_s=0.05),
+                       progress=False, loaded=_run(state=0))
+    rows = result["trials"]
+    assert len(rows) == 2 * 2 * 2
+    by_grasp = {}
+    for r in rows:
+        by_grasp.setdefault((r["object"], r["start"], r["draw"]), set()).add(r["seed"])
+        assert r["seed"] == session_seed(0, r["object"], r["start"], r["draw"])
+    assert all(len(s) == 1 for s in by_grasp.values())  # hold and paper on the same grasp
+    assert len({next(iter(s)) for s in by_grasp.values()}) == 4
+    assert {r["trials"] for r in result["summary"]} == {4}
+    saved = json.loads((tmp_path / "tofu_box_sliding_1.json").read_text())
+    assert [t["seed"] for t in saved] == [session_seed(0, "tofu_box", "sliding", 1)] * 2
+    assert len(result["pngs"]) == 4 and all(Path(p).is_file() for p in result["pngs"])

@@ -90,6 +90,8 @@ class DemoConfig(Config):
     controllers: tuple[str, ...] = option(DEFAULT_CONTROLLERS, "controllers run against 'hold'",
                                           choices=tuple(list_controllers()))
     starts: tuple[str, ...] = option(STARTS, "closed-loop starting presets", choices=STARTS)
+    loop_draws: int = option(4, "closed-loop trials per held-out object and start, each with its own scene and "
+                             "sensor draw (ExperimentConfig.draws; one draw decides little, docs/control.md)", min=1)
     control: dict[str, Any] = option(default_factory=dict, help="control.experiments.ExperimentConfig overrides")
     seed: int = option(0, "seed of data, split, training and closed loop", min=0)
     progress: bool = option(True, "progress bars")
@@ -127,7 +129,8 @@ class DemoConfig(Config):
         return max(0, math.ceil(trial.lift_start_s * trial.camera_hz - 1e-9) - first_recorded)
 
     def experiment_config(self) -> ExperimentConfig:
-        return ExperimentConfig.from_dict({"seed": self.seed, "camera_size": self.image_size, **self.control},
+        return ExperimentConfig.from_dict({"seed": self.seed, "camera_size": self.image_size, "draws": self.loop_draws,
+                                           **self.control},
                                           source="DemoConfig.control")
 
     def data_key(self, objects: list[str], held_out: list[str]) -> dict[str, Any]:

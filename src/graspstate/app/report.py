@@ -177,12 +177,12 @@ def _control_section(batch: dict, out: Path) -> list[str]:
              _latency_line(batch["trials"]),
              f"![success rates]({plot_success(summary, out / 'success.png')})", "",
              "### Per trial", "",
-             "| object | start | controller | success | clean | time to appropriate (s) | predicted = true | "
+             "| object | start | draw | controller | success | clean | time to appropriate (s) | predicted = true | "
              "final width (mm) | final force (N) | physics label |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in batch["trials"]:
         t = "–" if r["time_to_appropriate_s"] is None else f"{r['time_to_appropriate_s']:.2f}"
-        lines.append(f"| {r['object']} | {r['start']} | {r['controller']} | {'yes' if r['success'] else 'no'} | "
+        lines.append(f"| {r['object']} | {r['start']} | {r.get('draw', 0)} | {r['controller']} | {'yes' if r['success'] else 'no'} | "
                      f"{'yes' if r['clean'] else 'no'} | {t} | {_pct(r['agreement'])} | {r['final_width_mm']:.1f} | "
                      f"{r['final_force_n']:.1f} | {r['label']} |")
     lines += ["", "### Control curves (solid: with adjustment, dashed: without)", ""]

@@ -6,6 +6,13 @@ width just wider than the object, like its 66 mm on a bottle) or crushes (``exce
 every camera tick the streaming assessor judges the newest window and, once the lift has begun
 (``ExperimentConfig.adjust_before_lift``), the controller adjusts the command. The same preset is also run without adjustment (``hold``), as the paper's dashed curves.
 
+Every (object, start) gets ``ExperimentConfig.draws`` trials, each with its own scene and sensor
+draw (:func:`session_seed`: the colours, size jitter and the taxel pad's per-trial gains, ratios and
+dead channels that the simulator draws per trial); all controllers of one draw share it, so they
+are compared on the same grasp. The draws matter: whether the assessor recognises a state can hang
+on the pad's draw (docs/control.md, "One draw per seed"), and one seed shared by every trial made a
+batch's figures one draw's verdict.
+
 Live frames go through the dataset's JPEG encoding (quality 95, the layout's) before the assessor,
 so the model sees what it was trained on. Scores per trial:
 
@@ -44,6 +51,7 @@ from graspstate.control.policies import Controller, create_controller
 from graspstate.data.layout import write_image
 from graspstate.domain import LABELS, GripperLimits
 from graspstate.runs import Run, load_run
+from graspstate.sim.generate import trial_seed
 from graspstate.sim.objects import load_catalogue
 from graspstate.sim.sensors import tactile_to_image
 from graspstate.sim.trial import GraspSession, TrialConfig
@@ -51,6 +59,21 @@ from graspstate.sim.trial import GraspSession, TrialConfig
 STARTS = ("sliding", "excessive")
 DEFAULT_CONTROLLERS = ("paper", "paper-corrected", "adaptive")
 LIFT_PHASES = (2, 3)  # sim.trial.PHASES: approach, close, lift, hold
+# trial indices of the closed loop's sessions in sim.generate.trial_seed: far from the generator's
+# (trials 0..n, plans 10_000+, calibration 1_000_000+), so a loop trial never replays a training one
+_LOOP_INDEX = 2_000_000
+_MAX_DRAWS = 1000
+
+
+def session_seed(seed: int, object_name: str, start: str, draw: int = 0) -> int:
+    """The simulator seed of draw ``draw`` of ``start`` on ``object_name``: its own scene and sensor
+    draw per (object, start, draw), a pure function of them (shared by every controller of the draw,
+    and by ``graspstate live`` on the twin, so both run the same grasps)."""
+    if start not in STARTS:
+        raise ValueError(f"start must be one of {STARTS}, got {start!r}")
+    if not 0 <= draw < _MAX_DRAWS:
+        raise ValueError(f"draw must be in 0..{_MAX_DRAWS - 1}, got {draw!r}")
+    return trial_seed(seed, object_name, _LOOP_INDEX + _MAX_DRAWS * STARTS.index(start) + draw)
 
 
 @dataclass(frozen=True)
@@ -70,7 +93,9 @@ class ExperimentConfig(Config):
     threads: int | None = option(1, "torch threads while the loop runs (null: leave as is)", min=1)
     adjust_before_lift: bool = option(
         False, "act on the assessor from its first window, not only once the lift has begun (docs/control.md)")
-    seed: int = option(0, "seed of the simulated trials", min=0)
+    seed: int = option(0, "seed of the simulated trials (each object, start and draw gets its own from it)", min=0)
+    draws: int = option(1, "trials per object and start, each with its own scene and sensor draw", min=1,
+                        max=_MAX_DRAWS)
 
     def preset(self, spec, start: str) -> tuple[float, float]:
         """(width mm, force N) of a ``sliding`` or ``excessive`` start on object ``spec``."""
@@ -88,6 +113,8 @@ class TrialTrace:
     object: str
     start: str
     controller: str
+    seed: int | None = None  # the simulator seed of the session (session_seed; None: not a simulated trial)
+    draw: int = 0
     time_s: list[float] = field(default_factory=list)
     command_width_mm: list[float] = field(default_factory=list)
     command_force_n: list[float] = field(default_factory=list)
@@ -133,7 +160,8 @@ class TrialTrace:
     def scores(self) -> dict:
         lat = [x for x in self.latency_ms if not math.isnan(x)]
         return {"object": self.object, "start": self.start, "controller": self.controller,
-                "success": self.success, "clean": self.clean, "time_to_appropriate_s": self.time_to_appropriate_s,
+                "seed": self.seed, "draw": self.draw, "success": self.success, "clean": self.clean,
+                "time_to_appropriate_s": self.time_to_appropriate_s,
                 "agreement": self.agreement, "median_latency_ms": float(np.median(lat)) if lat else None,
                 "final_width_mm": self.command_width_mm[-1], "final_force_n": self.command_force_n[-1],
                 "label": LABELS[int(self.outcome["label"])]}
@@ -170,17 +198,21 @@ def _torch_threads(threads: int | None):
 
 
 def run_closed_loop(spec, assessor: GraspStateAssessor, controller: Controller, start: str,
-                    config: ExperimentConfig = ExperimentConfig(), trial_config=None, view=None) -> TrialTrace:
+                    config: ExperimentConfig = ExperimentConfig(), trial_config=None, view=None,
+                    draw: int | None = None) -> TrialTrace:
     """One trial of ``controller`` from the ``start`` preset on object ``spec``; ``hold`` = no adjustment.
-    ``view``: a live view (``graspstate.rig.view.LiveView``) that gets every tick."""
+    ``draw``: the session seed is ``session_seed(config.seed, object, start, draw)``; None: ``config.seed``
+    itself (a session replayed by its seed, e.g. a generated case's). ``view``: a live view
+    (``graspstate.rig.view.LiveView``) that gets every tick."""
     width, force = config.preset(spec, start)
     command = controller.reset(width, force)
     assessor.reset()
     size = config.camera_size or assessor.preprocess.image_size
     trial_config = trial_config or TrialConfig()
-    trace = TrialTrace(spec.name, start, controller.name, lift_mm=trial_config.lift_mm)
+    seed = config.seed if draw is None else session_seed(config.seed, spec.name, start, draw)
+    trace = TrialTrace(spec.name, start, controller.name, seed=seed, draw=draw or 0, lift_mm=trial_config.lift_mm)
     with _torch_threads(config.threads), GraspSession(
-            spec, command.width_mm, command.force_n, seed=config.seed, image_size=size, config=trial_config) as session:
+            spec, command.width_mm, command.force_n, seed=seed, image_size=size, config=trial_config) as session:
         while not session.done:
             tick = session.step_camera_tick()
             started = time.perf_counter()
@@ -260,7 +292,7 @@ def plot_traces(traces: Sequence[TrialTrace], path: Path | str, title: str) -> P
 
 
 def summarise(scores: Iterable[dict]) -> list[dict]:
-    """Per (controller, start): success rate, mean time to appropriate, mean agreement, trials."""
+    """Per (controller, start): success rate, mean time to appropriate, mean agreement, trials (every draw)."""
     groups: dict[tuple[str, str], list[dict]] = {}
     for row in scores:
         groups.setdefault((row["controller"], row["start"]), []).append(row)
@@ -294,17 +326,24 @@ def summary_markdown(summary: Sequence[dict]) -> str:
 # ---------------------------------------------------------------------- experiments
 
 
+def trial_stem(object_name: str, start: str, draw: int = 0) -> str:
+    """File stem of one draw's PNG/JSON: ``<object>_<start>``, then ``<object>_<start>_<draw>``."""
+    return f"{object_name}_{start}" if draw == 0 else f"{object_name}_{start}_{draw}"
+
+
 def compare_on_object(run: Run, spec, start: str, controllers: Sequence[str], out: Path,
-                      config: ExperimentConfig = ExperimentConfig(), trial_config=None, view=None) -> list[TrialTrace]:
-    """``hold`` plus each controller from one preset on one object: traces JSON and one PNG."""
+                      config: ExperimentConfig = ExperimentConfig(), trial_config=None, view=None,
+                      draw: int = 0) -> list[TrialTrace]:
+    """``hold`` plus each controller from one preset on one object, on draw ``draw``: traces JSON and one PNG."""
     limits = GripperLimits(force_quantum_n=config.force_quantum_n)
     assessor = run_assessor(run)
-    traces = [run_closed_loop(spec, assessor, create_controller(name, limits), start, config, trial_config, view)
+    traces = [run_closed_loop(spec, assessor, create_controller(name, limits), start, config, trial_config, view,
+                              draw=draw)
               for name in ("hold", *[c for c in controllers if c != "hold"])]
-    stem = f"{spec.name}_{start}"
+    stem = trial_stem(spec.name, start, draw)
     plot_traces(traces, out / f"{stem}.png",
                 f"{spec.name}, {start} start (preset {config.preset(spec, start)[0]:.1f} mm, "
-                f"{config.preset(spec, start)[1]:.0f} N)")
+                f"{config.preset(spec, start)[1]:.0f} N)" + (f", draw {draw}" if config.draws > 1 else ""))
     atomic.write_text(out / f"{stem}.json", json.dumps([t.to_dict() for t in traces], indent=1))
     return traces
 
@@ -312,13 +351,14 @@ def compare_on_object(run: Run, spec, start: str, controllers: Sequence[str], ou
 def run_control(run: Path | str, object_name: str, start: str, controller: str = "adaptive",
                 out: Path | str | None = None, config: ExperimentConfig = ExperimentConfig(),
                 trial_config: TrialConfig | None = None, view=None) -> dict:
-    """``graspstate control --object``: one object and start, with and without adjustment."""
+    """``graspstate control --object``: one object and start, with and without adjustment (every draw)."""
     loaded = load_run(run)
     spec = load_catalogue().get(object_name)
     out = Path(out) if out is not None else loaded.path / "control"
-    traces = compare_on_object(loaded, spec, start, [controller], out, config, trial_config, view=view)
-    return {"png": str(out / f"{spec.name}_{start}.png"), "json": str(out / f"{spec.name}_{start}.json"),
-            "scores": [t.scores() for t in traces]}
+    traces = [t for d in range(config.draws)
+              for t in compare_on_object(loaded, spec, start, [controller], out, config, trial_config, view=view, draw=d)]
+    stem = trial_stem(spec.name, start)
+    return {"png": str(out / f"{stem}.png"), "json": str(out / f"{stem}.json"), "scores": [t.scores() for t in traces]}
 
 
 def run_batch(run: Path | str, objects: Sequence[str] | None = None, starts: Sequence[str] = STARTS,
@@ -337,11 +377,11 @@ def run_batch(run: Path | str, objects: Sequence[str] | None = None, starts: Seq
     specs = [catalogue.get(n) for n in names]
     out = Path(out) if out is not None else loaded.path / "control"
     rows, pngs = [], []
-    jobs = [(spec, start) for spec in specs for start in starts]
-    for spec, start in tqdm(jobs, desc="closed loop", unit="preset", disable=not progress):
-        traces = compare_on_object(loaded, spec, start, controllers, out, config, trial_config, view)
+    jobs = [(spec, start, draw) for spec in specs for start in starts for draw in range(config.draws)]
+    for spec, start, draw in tqdm(jobs, desc="closed loop", unit="preset", disable=not progress):
+        traces = compare_on_object(loaded, spec, start, controllers, out, config, trial_config, view, draw=draw)
         rows += [t.scores() for t in traces]
-        pngs.append(str(out / f"{spec.name}_{start}.png"))
+        pngs.append(str(out / f"{trial_stem(spec.name, start, draw)}.png"))
     summary = summarise(rows)
     result = {"objects": names, "starts": list(starts), "controllers": ["hold", *controllers],
               "config": asdict(config), "trials": rows, "summary": summary, "pngs": pngs}

@@ -34,8 +34,8 @@ import numpy as np
 from graspstate import atomic
 from graspstate.control.assessor import GraspStateAssessor
 from graspstate.control.experiments import (
-    DEFAULT_CONTROLLERS, STARTS, ExperimentConfig, TrialTrace, jpeg_roundtrip, plot_traces, run_assessor, summarise,
-    summary_markdown,
+    DEFAULT_CONTROLLERS, STARTS, ExperimentConfig, TrialTrace, jpeg_roundtrip, plot_traces, run_assessor, session_seed,
+    summarise, summary_markdown,
 )
 from graspstate.control.policies import Controller, create_controller
 from graspstate.domain import GripperLimits
@@ -215,10 +215,14 @@ def run_live(rig_config: RigConfig, loaded, objects: Sequence[str] | None = None
              out: Path | str = "runs/live", config: ExperimentConfig = ExperimentConfig(),
              view=None, on_tick: Callable[[int], None] | None = None, rig: Rig | None = None) -> dict:
     """Every object x start x (``hold`` + controllers) on the rig; PNG + JSON per object and start,
-    ``live.json``/``live.md`` with the summary. ``loaded``: a :class:`graspstate.runs.Run` (``load_run``)."""
+    ``live.json``/``live.md`` with the summary. ``loaded``: a :class:`graspstate.runs.Run` (``load_run``).
+    The twin runs each object and start on draw 0 of ``graspstate control`` (``session_seed``)."""
     from graspstate.control.experiments import _torch_threads
     from graspstate.sim.objects import load_catalogue
 
+    if config.draws != 1:
+        raise ValueError(f"ExperimentConfig.draws={config.draws}: graspstate live runs one trial per object and start "
+                         "(draw 0 on the twin); expected 1")
     out = Path(out)
     catalogue = load_catalogue()
     names = list(objects) if objects else list(loaded.test_objects)
@@ -239,7 +243,8 @@ def run_live(rig_config: RigConfig, loaded, objects: Sequence[str] | None = None
                     for cname in ("hold", *[c for c in controllers if c != "hold"]):
                         try:
                             trace, extras = run_trial(rig, run_assessor(loaded), create_controller(cname, limits), name,
-                                                      start, width, force, config.seed, view, on_tick)
+                                                      start, width, force, session_seed(config.seed, name, start),
+                                                      view, on_tick)
                         except Interrupted as stop:
                             result["interrupted"] = True
                             traces_all.append({**asdict(stop.trace), "loop": stop.extras})
