@@ -11,19 +11,8 @@ from graspstate.data.layout import read_case
 from graspstate.data.normalize import ChannelStats
 from graspstate.data.windows import WindowSpec
 from graspstate.models import create_model
+from tests.control.capture import Capture as _Capture
 from tests.factories import write_tiny_dataset
-
-
-class _Capture(torch.nn.Module):
-    """Wraps a real model and keeps every input it is given."""
-
-    def __init__(self, model):
-        super().__init__()
-        self.model, self.cfg, self.seen = model, model.cfg, []
-
-    def forward(self, visual, tactile):
-        self.seen.append((visual, tactile))
-        return self.model(visual, tactile)
 
 
 def _stream_case(assessor, recording):

@@ -25,18 +25,7 @@ from graspstate.data.windows import WindowSpec
 from graspstate.models import create_model
 from graspstate.sim.objects import load_catalogue
 from graspstate.sim.trial import TrialConfig, run_trial
-
-
-class _Capture(torch.nn.Module):
-    """A real model that keeps every input it is given."""
-
-    def __init__(self, model):
-        super().__init__()
-        self.model, self.cfg, self.seen = model, model.cfg, []
-
-    def forward(self, visual, tactile):
-        self.seen.append((visual, tactile))
-        return self.model(visual, tactile)
+from tests.control.capture import Capture
 
 
 def test_closed_loop_session_gives_the_model_the_generated_cases_windows(tmp_path):
@@ -59,7 +48,7 @@ def test_closed_loop_session_gives_the_model_the_generated_cases_windows(tmp_pat
     assert len(ds) >= 5
 
     torch.manual_seed(0)
-    model = _Capture(create_model("compact_c3d", image_size=size, width=4).eval())
+    model = Capture(create_model("compact_c3d", image_size=size, width=4).eval())
     assessor = GraspStateAssessor(model, stats, window, AssessorConfig(time_units_per_second=1000.0))
     trace = run_closed_loop(spec, assessor, create_controller("hold"), "sliding", loop_config, trial)
     assert trace.seed == seed and trace.outcome["label"] == result.label
