@@ -96,10 +96,18 @@ def test_recording_shape_checks():
         CaseRecording(good.visual, good.visual_times[:2], good.tactile, good.tactile_times)
 
 
-def test_tactile_jpg_keeps_single_taxel_detail(tmp_path):
-    """4x4 tactile frames are written without chroma subsampling, so each taxel keeps its value."""
+def test_tactile_jpg_subsamples_chroma_like_the_real_recordings(tmp_path):
+    """4x4 tactile frames are written 4:2:0, as the real GSA tactile JPGs are (fit-sensor measures it):
+    the decoded chroma varies little inside each 2x2 block of taxels, the luma keeps its detail."""
+    from graspstate.sim.sensor_fit import chroma_block_share
+
     rng = np.random.default_rng(0)
-    frame = rng.integers(0, 256, (4, 4, 3), dtype=np.uint8)
-    layout.write_image(tmp_path / "t.jpg", frame)
-    err = np.abs(layout.read_image(tmp_path / "t.jpg").astype(int) - frame)
-    assert err.mean() < 6 and err.max() <= 24  # 4:2:0 gives a mean error of ~44 on this frame
+    frames = rng.integers(0, 256, (20, 4, 4, 3), dtype=np.uint8)
+    decoded = []
+    for i, frame in enumerate(frames):
+        layout.write_image(tmp_path / f"{i}.jpg", frame)
+        decoded.append(layout.read_image(tmp_path / f"{i}.jpg"))
+    y, cb, cr = chroma_block_share(np.array(decoded).reshape(20, 16, 3))
+    y0, cb0, cr0 = chroma_block_share(frames.reshape(20, 16, 3))
+    assert min(y0, cb0, cr0) > 0.6  # random frames: most variance inside the blocks
+    assert cb < 0.35 and cr < 0.35 and y > 0.6

@@ -77,3 +77,14 @@ def test_compare_writes_markdown_json_and_png(tmp_path):
         <= row["real_max"] + 0.25 * (row["real_max"] - row["real_min"]))
     assert "| excessive | mean_x |" in (tmp_path / "out" / "compare.md").read_text()
     assert result["trends_total"] == 3
+
+
+def test_clipped_mean_is_the_mean_of_a_spread_level_after_the_clip():
+    from graspstate.sim.sensor_fit import clipped_mean
+
+    assert np.allclose(clipped_mean(np.array([10.0, 100.0]), 0.0), [10.0, 100.0])
+    assert np.isclose(clipped_mean(np.array(1000.0), 0.5), 255.0, rtol=0.02)  # far above full scale
+    rng = np.random.default_rng(0)
+    g = np.exp(rng.normal(-0.8**2 / 2, 0.8, 400_000))
+    for level in (50.0, 150.0, 250.0):
+        assert np.isclose(clipped_mean(np.array(level), 0.8), np.minimum(level * g, 255).mean(), rtol=0.01)

@@ -100,3 +100,31 @@ def test_missing_osmesa_gives_an_error_naming_mujoco_gl():
     proc = _render_in_subprocess("osmesa")
     assert proc.returncode != 0
     assert "MUJOCO_GL='osmesa'" in proc.stderr and "libOSMesa" in proc.stderr
+
+
+def test_foundation_shares_load_the_nearest_taxels_first():
+    """A tilted face on an elastic foundation: a light load on the closest taxels only, a heavy one on
+    all of them (nearest most), the shares sum to 1, and without a tilt they are the cover's."""
+    from graspstate.sim.sensors import foundation_shares
+
+    cover = np.ones((4, 4))
+    gap = np.tile(np.arange(4) * 0.2, (4, 1))  # the gap grows along the columns: 0, 0.2, 0.4, 0.6 mm
+    light = foundation_shares(cover, gap, 0.5, 1.0)  # 0.5 N at 1 N/mm per taxel: 0.125 mm deep
+    assert np.isclose(light.sum(), 1.0) and np.allclose(light[:, 1:], 0.0) and np.allclose(light[:, 0], 0.25)
+    heavy = foundation_shares(cover, gap, 40.0, 1.0)
+    assert np.isclose(heavy.sum(), 1.0) and (heavy > 0).all() and np.all(np.diff(heavy[0]) < 0)
+    # depth d with 4 * sum(d - g) = 40 N -> d = 2.8 mm; taxel share (d - g) / 10
+    assert np.allclose(heavy[0], (2.8 - gap[0]) / 40.0 * 1.0)
+    half = np.zeros((4, 4))
+    half[:2] = 1.0
+    assert np.allclose(foundation_shares(half, np.zeros((4, 4)), 3.0, 1.0), half / 8)
+    with pytest.raises(ValueError, match="no covered taxel"):
+        foundation_shares(np.zeros((4, 4)), gap, 1.0, 1.0)
+
+
+def test_the_fitted_pad_draws_a_tilt_per_trial():
+    model = TactileSensorModel.fitted()
+    assert model.tilt_mm > 0 and TactileSensorModel.ideal().tilt_mm == 0
+    gaps = [_SensorInstance(model, np.random.default_rng(s)).gap for s in range(3)]
+    assert all(g.shape == (4, 4) for g in gaps) and not np.allclose(gaps[0], gaps[1])
+    assert np.allclose(_SensorInstance(TactileSensorModel.ideal(), np.random.default_rng(0)).gap, 0.0)

@@ -284,12 +284,14 @@ def read_case(path: os.PathLike | str, tactile_csv: os.PathLike | str | None = N
 
 
 def write_image(path: Path, frame: np.ndarray, quality: int = 95) -> None:
-    """Save an RGB frame as JPEG. Frames no larger than the taxel grid keep full chroma (4:4:4) and
-    quality 100: PIL's default 4:2:0 would average each 2x2 block of taxels, and quality 95 moves a
-    taxel by ~3 counts on average (more than the real pad's noise) and lifts most exact zeros."""
+    """Save an RGB frame as JPEG at ``quality`` with 4:2:0 chroma, tactile frames included.
+
+    The real GSA tactile JPGs are 4:2:0 too (measured by ``graspstate fit-sensor``: after decoding,
+    Cb and Cr vary little inside each 2x2 block of taxels, ~0.12 of their variance against 0.49 for
+    luma): y and z are averaged over 2x2 taxels and leak into each other, and the simulated pad
+    must carry the same artefacts to look like the real one."""
     frame = np.ascontiguousarray(frame, dtype=np.uint8)
-    taxels = frame.shape[0] <= TAXEL_GRID[0] and frame.shape[1] <= TAXEL_GRID[1]
-    Image.fromarray(frame, "RGB").save(path, "JPEG", quality=100 if taxels else quality, subsampling=0 if taxels else -1)
+    Image.fromarray(frame, "RGB").save(path, "JPEG", quality=quality, subsampling=2)
 
 
 def write_case(

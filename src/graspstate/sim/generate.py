@@ -50,6 +50,7 @@ from graspstate.sim.trial import TrialConfig, TrialOutcome, run_trial
 
 CALIBRATION_FORCES = (3.0, 4.5, 6.0, 7.5, 9.0, 11.0, 14.0, 18.0, 25.0, 40.0)
 FINGER_KP_N_PER_MM = FINGER_KP / 1000.0
+WIDTH_LIMITED_SHARE = 0.15  # planned appropriate grips that the width, not the force, stops
 MANIFEST_CSV, CALIBRATION_JSON, LOCK_FILE = "manifest.csv", "calibration.json", ".simulate.lock"
 OUTCOME_EXTRA = "trial_outcome"  # per-case .npy: label, max slip, peak/final deformation, limit, lift, seed
 OUTCOME_FIELDS = ("label", "max_slip_mm", "peak_deformation_mm", "final_deformation_mm",
@@ -146,13 +147,16 @@ def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int) ->
     # width-limited appropriate grasps: a squeeze whose elastic force carries the weight with margin
     # (Coulomb's estimate too: a force-limited grip is helped by the object wedging between the pads)
     hold_force = 1.5 * max(f_slip, spec.estimated_slip_force_n())
-    lo_d, hi_d = cal.squeeze_at(hold_force) + 0.5, 0.85 * spec.damage_limit_mm
+    # ... and no more than ~1.6x that force: the real appropriate grips sit near the least force
+    # that holds (see below), so a width-limited one does too
+    lo_d = cal.squeeze_at(hold_force) + 0.5
+    hi_d = min(0.85 * spec.damage_limit_mm, max(lo_d + 0.5, cal.squeeze_at(1.6 * hold_force)))
     width_mechanism = {SLIDING: True, APPROPRIATE: lo_d < hi_d and hold_force < hi_f, EXCESSIVE: False}
     # force-limited appropriate grasps keep a margin from both thresholds, or sit midway when the
-    # thresholds are too close for margins
-    # (near the least force that holds, as the real appropriate recordings at the RG2's 3-6 N: so
-    # an appropriate grip is well apart from a crushing one in force, as on the real rig)
-    appropriate_forces = (1.15 * f_slip + 0.5, min(0.9 * f_dmg, 2.5 * f_slip + 2.0))
+    # thresholds are too close for margins; near the least force that holds, as every real
+    # appropriate recording is (the RG2's 3-6 N, ~1-2x the least holding force; 20-40 N crushes),
+    # so an appropriate grip is well apart from a crushing one in force, as on the real rig
+    appropriate_forces = (1.05 * f_slip + 0.3, min(0.8 * f_dmg, 1.5 * f_slip + 1.5))
     if appropriate_forces[1] < appropriate_forces[0]:
         appropriate_forces = (0.5 * (f_slip + f_dmg),) * 2
     used: set[tuple[str, int]] = set()
@@ -161,7 +165,8 @@ def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int) ->
         target = (SLIDING, APPROPRIATE, EXCESSIVE)[i % 3]
         rng = np.random.default_rng(trial_seed(seed, spec.name, 10_000 + i))
         for _attempt in range(200):
-            mech = "width" if rng.random() < 0.35 and width_mechanism[target] else "force"
+            # a few width-limited appropriate grips (every real one is force-limited at 3-6 N)
+            mech = "width" if rng.random() < WIDTH_LIMITED_SHARE and width_mechanism[target] else "force"
             if target == SLIDING and not force_sliding:
                 mech = "width"
             if target == SLIDING and mech == "force":

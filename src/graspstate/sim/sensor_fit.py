@@ -43,6 +43,7 @@ FIT_PATH = Path(__file__).with_name("xela_fit.yaml")
 AXES = ("x", "y", "z")
 FULL = 255.0
 EARLY_LATE_SHARE = 0.25  # the first / last quarter of a trial's rows
+ACTIVE_COUNTS = 4.0  # a taxel whose mean x is above this (~1.5x the noise) carries load (for the spreads)
 # a channel "reads 0 throughout" when it never leaves the floor by more than this: the simulator's
 # tactile JPGs (quality 100) move an exact 0 by a count now and then, the CSVs never do
 FLOOR_COUNTS = 2
@@ -116,23 +117,59 @@ def _live_mean(counts: np.ndarray) -> float:
     return float(counts[:, live].mean()) if live.any() else 0.0
 
 
-def fit_half_force(cases: list[RealCase], axis: int = 0) -> tuple[float, dict[str, float]]:
+def chroma_block_share(counts: np.ndarray) -> tuple[float, float, float]:
+    """How much of each JPEG colour component's spatial variance lies inside 2x2 taxel blocks.
+
+    ``counts`` uint8-like [N, 16, 3] (R, G, B = x, y, z). A JPEG with 4:2:0 chroma subsampling keeps
+    one Cb and one Cr value per 2x2 block, so after decoding the chroma varies little inside a block
+    (a share well below the luma's); with full chroma (4:4:4) all three shares are alike. Returns
+    the (Y, Cb, Cr) shares: the within-block variance over the whole frame's, averaged over frames.
+    """
+    p = np.asarray(counts, np.float64).reshape(len(counts), 4, 4, 3)
+    r, g, b = p[..., 0], p[..., 1], p[..., 2]
+    comps = (0.299 * r + 0.587 * g + 0.114 * b, -0.1687 * r - 0.3313 * g + 0.5 * b, 0.5 * r - 0.4187 * g - 0.0813 * b)
+    out = []
+    for c in comps:
+        blocks = c.reshape(len(c), 2, 2, 2, 2).transpose(0, 1, 3, 2, 4).reshape(len(c), 4, 4)
+        total = c.reshape(len(c), -1).var(axis=1)
+        ok = total > 1e-9
+        out.append(float(blocks.var(axis=2).mean(axis=1)[ok].sum() / total[ok].sum()) if ok.any() else 0.0)
+    return out[0], out[1], out[2]
+
+
+def clipped_mean(level: np.ndarray, spread_log_sd: float) -> np.ndarray:
+    """Mean over the taxels of ``min(level * g, 255)``, ``g`` log-normal with mean 1 and the given log-sd.
+
+    The simulated pad spreads a level over its taxels (gains, y/z ratios) and then clips at full
+    scale; a real level is measured after the clip. Gauss-Hermite quadrature over the log-normal.
+    """
+    z, w = np.polynomial.hermite_e.hermegauss(24)
+    g = np.exp(spread_log_sd * z - spread_log_sd**2 / 2)
+    return (np.minimum(np.asarray(level, np.float64)[..., None] * g, FULL) * w).sum(axis=-1) / w.sum()
+
+
+def fit_half_force(cases: list[RealCase], axis: int = 0, spread_log_sd: float = 0.0) -> tuple[float, dict[str, float]]:
     """``F_half`` of ``level = A_object F / (F + F_half)`` for one axis over force-limited
     (non-sliding) cases, with ``A`` free per object; returns ``(F_half, {object: A})``. Levels are
-    means over live channels (dead ones are modelled apart)."""
+    means over live channels (dead ones are modelled apart). ``A`` is the level before the taxel
+    spread (``spread_log_sd``) and the clip at full scale: the measured level is matched by the
+    clipped mean (:func:`clipped_mean`), so a simulated pad drawing that spread reads the real mean."""
     pts = [(c.object, c.force_n, max(_live_mean(c.counts[..., axis]), 0.5)) for c in cases if c.label != 0]
     if len({p[1] for p in pts}) < 2:
         raise ValueError("fit-sensor: need non-sliding cases at two or more grip forces to fit the response")
     objects = sorted({p[0] for p in pts})
+    amp_grid = np.geomspace(5.0, 5000.0, 600)
     best = (np.inf, 1.0, {})
     for fh in _HALF_FORCE_GRID:
         err, amps = 0.0, {}
         for obj in objects:
             s = np.array([f / (f + fh) for o, f, _ in pts if o == obj])
             y = np.log(np.array([lv for o, _, lv in pts if o == obj]))
-            log_a = float(np.mean(y - np.log(s)))  # least squares in log space
-            amps[obj] = float(np.exp(log_a))
-            err += float(np.sum((y - log_a - np.log(s)) ** 2))
+            pred = np.log(np.maximum(clipped_mean(amp_grid[:, None] * s[None, :], spread_log_sd), 1e-9))
+            e = ((pred - y[None, :]) ** 2).sum(axis=1)  # least squares in log space, per amplitude
+            k = int(np.argmin(e))
+            amps[obj] = float(amp_grid[k])
+            err += float(e[k])
         if err < best[0]:
             best = (err, float(fh), amps)
     return best[1], best[2]
@@ -192,18 +229,20 @@ def fit_sensor(root: os.PathLike | str) -> dict:
     dead = np.mean([(c.counts == 0).all(axis=0).mean(axis=0) for c in cases], axis=0)  # per axis
     means = np.array([c.counts.mean(axis=(0, 1)) for c in cases])
     normal_axis = AXES[int(np.argmax(means.mean(axis=0)))]
-    responses = [fit_half_force(cases, a) for a in range(3)]
-    log_a = np.log(np.array(list(responses[0][1].values())))
     # taxel spread of x and the spread of each taxel's y/x and z/x ratio (about its trial's mean),
     # over active channels (x above the noise floor)
     spread, ratio_y, ratio_z, y_rise, relax = [], [], [], [], []
     for c in cases:
         m = c.counts.mean(axis=0)  # [16, 3]
-        active = m[:, 0] > 10.0
+        active = m[:, 0] > ACTIVE_COUNTS
         if active.sum() >= 2:
             spread.append(np.std(np.log(m[active, 0] / m[active, 0].mean())))
             for target, axis in ((ratio_y, 1), (ratio_z, 2)):
-                r = np.log((m[active, axis] + 1.0) / m[active, 0])
+                # dead channels (0 throughout) are modelled apart (dead_channel_share), not as a ratio
+                live = active & ~(c.counts[..., axis] == 0).all(axis=0)
+                if live.sum() < 2:
+                    continue
+                r = np.log((m[live, axis] + 1.0) / m[live, 0])
                 target.extend((r - r.mean()).tolist())
         if c.label != 0:
             q = max(1, int(round(EARLY_LATE_SHARE * len(c.counts))))
@@ -213,6 +252,10 @@ def fit_sensor(root: os.PathLike | str) -> dict:
             early, late = c.counts[:q, :, 0].mean(), c.counts[-q:, :, 0].mean()
             if early > 0 and elapsed_s > 0:
                 relax.append(float((early - late) / early / elapsed_s))
+    taxel_sd = float(np.mean(spread)) if spread else 0.0
+    ratio_sd = (0.0, float(np.std(ratio_y)) if ratio_y else 0.0, float(np.std(ratio_z)) if ratio_z else 0.0)
+    responses = [fit_half_force(cases, a, float(np.hypot(taxel_sd, ratio_sd[a]))) for a in range(3)]
+    log_a = np.log(np.array(list(responses[0][1].values())))
     fit = {
         "source": {"root": str(root), "cases": len(cases), "objects": sorted({c.object for c in cases})},
         "clock": {
@@ -222,15 +265,18 @@ def fit_sensor(root: os.PathLike | str) -> dict:
             "rows_min": int(rows.min()), "rows_max": int(rows.max()),
             "duration_s_mean": float(np.mean([(c.times[-1] - c.times[0]) / 1000.0 for c in cases])),
         },
-        "encoding": {"normal_axis": normal_axis, "floor_counts": 0, "full_scale_counts": int(FULL)},
+        "encoding": {"normal_axis": normal_axis, "floor_counts": 0, "full_scale_counts": int(FULL),
+                     # within-2x2 share of the Y/Cb/Cr variance: chroma well below luma = JPEG 4:2:0
+                     "block_variance_share_ycbcr": [float(v) for v in np.mean(
+                         [chroma_block_share(c.counts) for c in cases], axis=0)]},
         "sensor": {
             "noise_counts": noise.tolist(),
             "dead_channel_share": dead.tolist(),
             "response_half_force_n": [r[0] for r in responses],
             "response_full_counts": [float(np.exp(np.mean(np.log(list(r[1].values()))))) for r in responses],
             "object_gain_log_sd": float(log_a.std(ddof=1)) if len(log_a) > 1 else 0.0,
-            "taxel_gain_log_sd": float(np.mean(spread)) if spread else 0.0,
-            "ratio_y_log_sd": float(np.std(ratio_y)), "ratio_z_log_sd": float(np.std(ratio_z)),
+            "taxel_gain_log_sd": taxel_sd,
+            "ratio_y_log_sd": ratio_sd[1], "ratio_z_log_sd": ratio_sd[2],
             "lift_y_rise_counts": float(np.median(y_rise)) if y_rise else 0.0,
             "relax_per_s": max(0.0, float(np.median(relax))) if relax else 0.0,
         },
@@ -269,7 +315,12 @@ def format_fit(fit: dict) -> str:
         f"{fit['source']['cases']} real trial(s) of {', '.join(fit['source']['objects'])}",
         f"clock: {c['tactile_hz']:.1f} Hz, steps {c['step_ms_mean']:.1f} +- {c['step_ms_std']:.2f} ms "
         f"({c['step_ms_min']:g}-{c['step_ms_max']:g}), {c['rows_min']}-{c['rows_max']} rows per trial",
-        f"encoding: normal load on {fit['encoding']['normal_axis']}, floor 0, full scale 255",
+        f"encoding: normal load on {fit['encoding']['normal_axis']}, floor 0, full scale 255"
+        + (", JPEG within-2x2 variance share Y/Cb/Cr " + " / ".join(
+            f"{v:.2f}" for v in fit["encoding"]["block_variance_share_ycbcr"]) + (
+            " (chroma subsampled 4:2:0)" if max(fit["encoding"]["block_variance_share_ycbcr"][1:])
+            < 0.5 * fit["encoding"]["block_variance_share_ycbcr"][0] else " (full chroma)")
+            if "block_variance_share_ycbcr" in fit["encoding"] else ""),
         "noise (counts) x/y/z: " + " / ".join(f"{v:.2f}" for v in s["noise_counts"]),
         "dead channels x/y/z: " + " / ".join(f"{100 * v:.1f} %" for v in s["dead_channel_share"]),
         "response per axis x/y/z: level = A F / (F + F_half), F_half " + " / ".join(

@@ -41,6 +41,14 @@ N_TAXELS = TAXELS
 FULL_SCALE_COUNTS = 255.0
 SPREAD_SIGMA_TAXELS = 0.6  # Gaussian spread of a point load, in taxel pitches
 ELASTOMER_TAU_S = 0.03  # the pad's cover follows the contact force with this time constant (chosen)
+# The pad and the object's face are never exactly parallel: per trial the gap between them grows
+# across the pad by a random tilt (sd of the gap step per taxel pitch), and the cover presses back
+# like an elastic foundation (per-taxel stiffness), so a light grip loads only the nearest taxels
+# and a firm one all of them with a gradient, as the real recordings show. Only the product of the
+# two matters; the stiffness is chosen, the tilt is fitted to the real recordings by
+# ``scripts/fit_contact_tilt.py`` (the compare distance over a grid, docs/results/sim-to-real.md).
+CONTACT_TILT_MM = 0.15  # sd of the gap step per taxel pitch (6 mm): ~1.4 degrees
+FOUNDATION_N_PER_MM = 1.0  # per taxel
 # The y rise over a real lift (fitted, counts) is turned into counts per newton of shear with the
 # shear one pad carries for a reference object of 0.2 kg (half its weight): the real objects'
 # weights are not recorded, so this reference is the one assumption of the shear gain.
@@ -73,13 +81,15 @@ class TactileSensorModel:
     dead_y: float = 0.0
     dead_z: float = 0.0
     relax_per_s: float = 0.0  # relative fall of a held load's reading per second (elastomer creep)
+    tilt_mm: float = 0.0  # sd of the pad-object gap step per taxel pitch, drawn per trial (see CONTACT_TILT_MM)
+    foundation_n_per_mm: float = FOUNDATION_N_PER_MM  # per-taxel stiffness of the contact (elastic foundation)
 
     def __post_init__(self) -> None:
         check_number_fields(self, low=0.0)
         for name in ("dead_x", "dead_y", "dead_z"):
             if getattr(self, name) >= 1:
                 raise ValueError(f"TactileSensorModel.{name}={getattr(self, name)!r}: expected a share below 1")
-        for name in ("half_force_x", "half_force_y", "half_force_z"):
+        for name in ("half_force_x", "half_force_y", "half_force_z", "foundation_n_per_mm"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"TactileSensorModel.{name} must be > 0")
 
@@ -104,6 +114,7 @@ class TactileSensorModel:
             shear_counts_per_n=s["lift_y_rise_counts"] / (REFERENCE_PAD_SHEAR_N / N_TAXELS),
             noise_x=noise[0], noise_y=noise[1], noise_z=noise[2],
             dead_x=dead[0], dead_y=dead[1], dead_z=dead[2], relax_per_s=s.get("relax_per_s", 0.0),
+            tilt_mm=CONTACT_TILT_MM,
         )
 
     @classmethod
@@ -132,6 +143,11 @@ class _SensorInstance:
         u = rng.random((*shape, 3))
         self.dead = u < np.array([model.dead_x, model.dead_y, model.dead_z])
         self.noise = np.array([model.noise_x, model.noise_y, model.noise_z])
+        # the pad-object gap per taxel (mm, before the contact closes it): a plane tilted at random
+        rows, cols = np.meshgrid(np.arange(shape[0]) - (shape[0] - 1) / 2, np.arange(shape[1]) - (shape[1] - 1) / 2,
+                                 indexing="ij")
+        tilt_rows, tilt_cols = rng.normal(0.0, model.tilt_mm, 2) if model.tilt_mm > 0 else (0.0, 0.0)
+        self.gap = tilt_rows * rows + tilt_cols * cols
         self._loaded_since: float | None = None
 
     def counts(self, forces: np.ndarray) -> np.ndarray:
@@ -223,11 +239,11 @@ class TaxelPad:
         total = np.sum([f for _, f, _ in contacts], axis=0)
         # normal: the object pushes the pad outwards, i.e. against its inward axis
         load = np.array([total[1], total[2], -self.inward * total[0]])
-        forces += load * self._shares(data, contacts)[..., None]
+        forces += load * self._shares(data, contacts, max(float(load[2]), 0.0))[..., None]
         return forces
 
-    def _shares(self, data: mujoco.MjData, contacts) -> np.ndarray:
-        """Each taxel's share of the pad's load [4, 4] (sums to 1)."""
+    def _shares(self, data: mujoco.MjData, contacts, load_n: float) -> np.ndarray:
+        """Each taxel's share of the pad's normal load ``load_n`` (N) [4, 4] (sums to 1)."""
         pos = np.array([c[0] for c in contacts])
         depth = np.array([max(-c[2], 0.0) for c in contacts])
         cu, cv = np.meshgrid(self._centres_u, self._centres_v)  # [rows, cols]
@@ -246,7 +262,8 @@ class TaxelPad:
             weight = np.zeros(cu.shape)
             for (p, _, _), d in zip(contacts, depth + 1e-6):
                 weight += d * np.exp(-((cu - p[1]) ** 2 + (cv - p[2]) ** 2) / (2 * self._sigma**2))
-        return weight / weight.sum()
+            return weight / weight.sum()
+        return foundation_shares(weight, self.sensor.gap, load_n, self.sensor.model.foundation_n_per_mm)
 
     def read(self, data: mujoco.MjData) -> np.ndarray:
         """The sensor's reading now: float32 [4, 4, 3] counts (x normal load, y, z), see the module.
@@ -264,6 +281,35 @@ class TaxelPad:
             self._felt = self._felt + alpha * (forces - self._felt)
         self._felt_time = t
         return self.sensor.apply(self._felt, t).astype(np.float32)
+
+
+def foundation_shares(cover: np.ndarray, gap: np.ndarray, load_n: float, stiffness: float) -> np.ndarray:
+    """Shares of a normal load pressed through an elastic foundation onto a tilted face.
+
+    Taxel ``i`` (covered by the object's face to the share ``cover_i``) carries
+    ``stiffness * cover_i * max(0, depth - gap_i)``; the common depth is the one whose loads sum to
+    ``load_n`` (water filling over the taxels sorted by gap). With no tilt (all gaps equal) the
+    shares are the cover's, as without a foundation.
+    """
+    cover = np.asarray(cover, np.float64)
+    total = cover.sum()
+    if total <= 0:
+        raise ValueError("foundation_shares: no covered taxel")
+    if load_n <= 0 or np.ptp(gap[cover > 0]) == 0:
+        return cover / total
+    c, g = cover.ravel(), np.asarray(gap, np.float64).ravel()
+    order = [i for i in np.argsort(g, kind="stable") if c[i] > 0]
+    need = load_n / stiffness
+    depth = g[order[-1]]
+    acc_c = acc_cg = 0.0
+    for j, i in enumerate(order):
+        acc_c += c[i]
+        acc_cg += c[i] * g[i]
+        depth = (need + acc_cg) / acc_c  # the depth if only the taxels so far touch
+        if j + 1 == len(order) or depth <= g[order[j + 1]]:
+            break
+    loads = c * np.maximum(depth - g, 0.0)
+    return (loads / loads.sum()).reshape(cover.shape)
 
 
 def _overlap(centres: np.ndarray, pitch: float, lo: float, hi: float) -> np.ndarray:

@@ -20,6 +20,10 @@ encoding:
   normal_axis: x
   floor_counts: 0
   full_scale_counts: 255
+  block_variance_share_ycbcr:
+  - 0.4939
+  - 0.1339
+  - 0.1072
 sensor:
   noise_counts:
   - 2.557
@@ -30,32 +34,32 @@ sensor:
   - 0.1215
   - 0.1528
   response_half_force_n:
-  - 1.1821
-  - 5.1662
-  - 3.4946
+  - 1.8762
+  - 9.7947
+  - 4.4816
   response_full_counts:
-  - 207.0647
-  - 123.2543
-  - 117.7566
-  object_gain_log_sd: 0.1514
-  taxel_gain_log_sd: 0.533
-  ratio_y_log_sd: 1.4018
-  ratio_z_log_sd: 1.3145
+  - 306.8668
+  - 210.5445
+  - 152.444
+  object_gain_log_sd: 0.2827
+  taxel_gain_log_sd: 0.695
+  ratio_y_log_sd: 0.9343
+  ratio_z_log_sd: 0.8088
   lift_y_rise_counts: 11.3514
   relax_per_s: 0.0211
 object_response_counts:
   x:
-    appbox: 174.7155
-    bingho: 233.6568
-    cokele: 217.4745
+    appbox: 230.0071
+    bingho: 404.7159
+    cokele: 310.4262
   y:
-    appbox: 102.0051
-    bingho: 129.9143
-    cokele: 141.2954
+    appbox: 159.0282
+    bingho: 219.6382
+    cokele: 267.2082
   z:
-    appbox: 77.9793
-    bingho: 160.1804
-    cokele: 130.7275
+    appbox: 91.4268
+    bingho: 222.1858
+    cokele: 174.3978
 labels:
   sliding:
     mean:
