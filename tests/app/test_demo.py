@@ -64,7 +64,7 @@ def test_demo_trains_with_augmentation_and_its_model_options(demo):
         saved = yaml.safe_load((run / "config.yaml").read_text())
         assert saved["augment"] == {} and saved["model_config"]["modality_dropout"] == 0.4, run.name
         assert saved["start_offset"] == 2, run.name  # lift at 0.45 s (frame 13.5 -> 14), recording from frame 12
-        assert saved["tactile_norm"] == "window", run.name
+        assert saved["tactile_norm"] == "global", run.name
 
 
 def test_window_start_offset_is_the_first_lift_frame_unless_given():

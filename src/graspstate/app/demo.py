@@ -79,9 +79,10 @@ class DemoConfig(Config):
         None, "visual frames skipped at the start of every case (default: up to the first frame of the lift)", min=0)
     augment: bool | dict[str, float] = option(
         True, "training-time visual jitter (TrainConfig.augment: VisualAugment fields, true: its defaults, false: off)")
-    tactile_norm: str = option("window", "tactile input normalisation of every variant (TrainConfig.tactile_norm): "
-                               "window divides each tactile window by its load level, so a model learns "
-                               "the pattern, not one object's level", choices=("global", "window"))
+    tactile_norm: str = option("global", "tactile input normalisation of every variant (TrainConfig.tactile_norm): "
+                               "global (the training split's per-axis statistics; with the fitted pad's "
+                               "gain spreads it scores higher on the real recordings, docs/results/sim-to-real.md) "
+                               "or window (each window divided by its load level)", choices=("global", "window"))
     real_data: str | None = option(None, "real raw-tactile CSV recordings the tactile-only variant is also "
                                    "scored on, per object (default: ../shared/data/gsa-tactile-raw-3obj "
                                    "beside the repository when present; '': none)")
