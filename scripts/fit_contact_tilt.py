@@ -79,7 +79,7 @@ def main() -> None:
                                   case.parent.name, case.name, times, pixels)
             result = compare(tmp, args.real_root)
         results.append((result["summary_distance"], tilt))
-        print(f"tilt {tilt:.3f} mm per pitch: compare distance {result["summary_distance"]:.3f}", flush=True)
+        print(f"tilt {tilt:.3f} mm per pitch: compare distance {result['summary_distance']:.3f}", flush=True)
     best = min(results)
     print(f"best: {best[1]:.3f} mm per pitch (distance {best[0]:.3f})")
 

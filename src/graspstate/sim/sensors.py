@@ -47,7 +47,7 @@ ELASTOMER_TAU_S = 0.03  # the pad's cover follows the contact force with this ti
 # and a firm one all of them with a gradient, as the real recordings show. Only the product of the
 # two matters; the stiffness is chosen, the tilt is fitted to the real recordings by
 # ``scripts/fit_contact_tilt.py`` (the compare distance over a grid, docs/results/sim-to-real.md).
-CONTACT_TILT_MM = 0.15  # sd of the gap step per taxel pitch (6 mm): ~1.4 degrees
+CONTACT_TILT_MM = 0.25  # sd of the gap step per taxel pitch (6 mm): ~2.4 degrees (fitted, see above)
 FOUNDATION_N_PER_MM = 1.0  # per taxel
 # The y rise over a real lift (fitted, counts) is turned into counts per newton of shear with the
 # shear one pad carries for a reference object of 0.2 kg (half its weight): the real objects'
