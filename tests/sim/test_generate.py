@@ -13,7 +13,7 @@ from graspstate.sim.generate import (
     plan_object, simulate,
 )
 from graspstate.sim.sensors import tactile_to_image
-from graspstate.sim.trial import EXCESSIVE, SLIDING, STATE_COLUMNS, TrialConfig
+from graspstate.sim.trial import APPROPRIATE, EXCESSIVE, SLIDING, STATE_COLUMNS, TrialConfig
 
 OPTIONS = GenerateOptions(trials_per_object=3, image_size=16, progress=False)
 
@@ -252,3 +252,15 @@ def test_validate_checks_the_manifest_against_the_folders(generated, tmp_path, c
     assert f"{foreign}: visual frames are 32x32 but manifest.json says image_size 16" in out
     assert f"{missing}: listed in manifest.json but missing on disk" in out
     assert f"{root / MANIFEST_JSON}: config_hash does not match its settings" in out
+
+
+def test_appropriate_presets_sit_near_the_least_holding_force(catalogue):
+    """Like every real appropriate recording (force-limited at the RG2's 3-6 N, ~1-2x what holds):
+    force-limited appropriate grips between 1.05x and 1.5x the slip force (+ margins), few width-limited."""
+    spec = catalogue.get("cake_box")
+    cal = _calibration(3.0, 13.0)
+    plans = [p for p in plan_object(spec, cal, 300, seed=2) if p.target_label == APPROPRIATE]
+    forced = [p.force_n for p in plans if p.mechanism == "force"]
+    assert forced and min(forced) >= 3 and max(forced) <= 6  # 3.45-6.0 N, rounded to whole newtons
+    share = sum(p.mechanism == "width" for p in plans) / len(plans)
+    assert 0.05 < share < 0.3, share
