@@ -4,6 +4,9 @@ Taxels: MuJoCo's touch-grid plugin reads nothing on flex contacts (DESIGN.md §5
 reading is built from ``mj_contactForce`` over the pad's contact points. Each contact's force is
 spread over the taxels with a Gaussian kernel (the elastomer cover of a uSkin spreads a point load
 over neighbouring taxels), so a contact's share is preserved and the total equals the contact force.
+Over the part of the pad the object's face covers, the load is shared as a tilted face pressed into
+an elastic foundation would share it (:func:`foundation_shares`, a tilt drawn per trial): a light
+grip loads the nearest taxels only, a firm one all of them with a gradient.
 
 Tactile image (the GSA layout's 4x4 RGB JPG, R, G, B = x, y, z), as the real recordings encode a
 XELA reading (fitted by ``graspstate fit-sensor``, :mod:`graspstate.sim.sensor_fit`): every axis is a
