@@ -16,27 +16,18 @@ distance wins.
 from __future__ import annotations
 
 import argparse
-import io
 import tempfile
 import zlib
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
-from graspstate.data.layout import write_image, write_tactile_csv
+from graspstate.control.experiments import jpeg_roundtrip
+from graspstate.data.layout import write_tactile_csv
 from graspstate.domain import counts_to_pixels
 from graspstate.sim.compare import compare
-from graspstate.sim.sensors import ELASTOMER_TAU_S, TactileSensorModel, _SensorInstance, foundation_shares
-
-
-def jpeg_round_trip(frame: np.ndarray) -> np.ndarray:
-    """A tactile frame as the dataset stores it (``layout.write_image``) and reads it back."""
-    buf = io.BytesIO()
-    write_image(buf, frame)
-    buf.seek(0)
-    return np.asarray(Image.open(buf).convert("RGB"))
+from graspstate.sim.sensors import TactileSensorModel, _SensorInstance, elastomer_follow, foundation_shares
 
 
 def encode_case(forces: np.ndarray, times_ms: np.ndarray, model: TactileSensorModel,
@@ -49,11 +40,9 @@ def encode_case(forces: np.ndarray, times_ms: np.ndarray, model: TactileSensorMo
         if load > 0:
             cover = (f[..., 2] > 1e-6 * load).astype(float)
             f = f.sum(axis=(0, 1)) * foundation_shares(cover, inst.gap, load, model.foundation_n_per_mm)[..., None]
-        if felt is None:
-            felt = f
-        else:
-            felt = felt + (1 - np.exp(-(times_ms[i] - times_ms[i - 1]) / 1000.0 / ELASTOMER_TAU_S)) * (f - felt)
-        out.append(jpeg_round_trip(counts_to_pixels(inst.apply(felt, (times_ms[i] - times_ms[0]) / 1000.0))))
+        felt = f if felt is None else elastomer_follow(felt, f, (times_ms[i] - times_ms[i - 1]) / 1000.0)
+        reading = inst.apply(felt, (times_ms[i] - times_ms[0]) / 1000.0)
+        out.append(jpeg_roundtrip(counts_to_pixels(reading), 95))  # the dataset's JPEG, as the loop applies it
     return np.array(out)
 
 

@@ -48,6 +48,7 @@ ACTIVE_COUNTS = 4.0  # a taxel whose mean x is above this (~1.5x the noise) carr
 # tactile JPGs (quality 100) move an exact 0 by a count now and then, the CSVs never do
 FLOOR_COUNTS = 2
 _HALF_FORCE_GRID = np.geomspace(0.05, 60.0, 400)
+_HERMITE_NODES = np.polynomial.hermite_e.hermegauss(24)  # clipped_mean's quadrature, made once
 
 
 @dataclass(frozen=True)
@@ -143,7 +144,7 @@ def clipped_mean(level: np.ndarray, spread_log_sd: float) -> np.ndarray:
     The simulated pad spreads a level over its taxels (gains, y/z ratios) and then clips at full
     scale; a real level is measured after the clip. Gauss-Hermite quadrature over the log-normal.
     """
-    z, w = np.polynomial.hermite_e.hermegauss(24)
+    z, w = _HERMITE_NODES
     g = np.exp(spread_log_sd * z - spread_log_sd**2 / 2)
     return (np.minimum(np.asarray(level, np.float64)[..., None] * g, FULL) * w).sum(axis=-1) / w.sum()
 

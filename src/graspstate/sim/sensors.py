@@ -280,10 +280,15 @@ class TaxelPad:
         if self._felt is None or t <= self._felt_time:
             self._felt = forces
         else:
-            alpha = 1.0 - np.exp(-(t - self._felt_time) / ELASTOMER_TAU_S)
-            self._felt = self._felt + alpha * (forces - self._felt)
+            self._felt = elastomer_follow(self._felt, forces, t - self._felt_time)
         self._felt_time = t
         return self.sensor.apply(self._felt, t).astype(np.float32)
+
+
+def elastomer_follow(felt: np.ndarray, forces: np.ndarray, dt_s: float) -> np.ndarray:
+    """What the cover feels ``dt_s`` after feeling ``felt`` under ``forces``: a first-order lag
+    with ``ELASTOMER_TAU_S``."""
+    return felt + (1.0 - np.exp(-dt_s / ELASTOMER_TAU_S)) * (forces - felt)
 
 
 def foundation_shares(cover: np.ndarray, gap: np.ndarray, load_n: float, stiffness: float) -> np.ndarray:
