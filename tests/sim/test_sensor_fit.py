@@ -10,7 +10,7 @@ import pytest
 
 from graspstate.data.layout import CSV_DIR, CaseName, DataFormatError, write_tactile_csv
 from graspstate.sim.compare import run_compare
-from graspstate.sim.sensor_fit import FIT_PATH, fit_sensor, load_fit, write_fit
+from graspstate.sim.sensor_fit import FIT_PATH, fit_sensor, load_fit, write_fit, _log_ratio_sd
 
 
 def _synthetic_tree(root: Path, half_force: float, noise: float, objects=("aa", "bb"), seed: int = 0) -> Path:
@@ -88,3 +88,10 @@ def test_clipped_mean_is_the_mean_of_a_spread_level_after_the_clip():
     g = np.exp(rng.normal(-0.8**2 / 2, 0.8, 400_000))
     for level in (50.0, 150.0, 250.0):
         assert np.isclose(clipped_mean(np.array(level), 0.8), np.minimum(level * g, 255).mean(), rtol=0.01)
+
+
+def test_between_object_ratio_spread_is_the_log_sd_of_each_objects_amplitude_ratio():
+    # y/x of 1 on one object and 2 on the other: log-sd (sample) log(2)/sqrt(2); order-free
+    assert abs(_log_ratio_sd({"a": 100.0, "b": 200.0}, {"b": 100.0, "a": 100.0}) - np.log(2) / np.sqrt(2)) < 1e-12
+    assert _log_ratio_sd({"a": 50.0, "b": 100.0}, {"a": 100.0, "b": 200.0}) == 0.0  # y follows x
+    assert _log_ratio_sd({"a": 50.0}, {"a": 100.0}) == 0.0  # one object: no spread to measure

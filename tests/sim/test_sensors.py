@@ -128,3 +128,20 @@ def test_the_fitted_pad_draws_a_tilt_per_trial():
     gaps = [_SensorInstance(model, np.random.default_rng(s)).gap for s in range(3)]
     assert all(g.shape == (4, 4) for g in gaps) and not np.allclose(gaps[0], gaps[1])
     assert np.allclose(_SensorInstance(TactileSensorModel.ideal(), np.random.default_rng(0)).gap, 0.0)
+
+
+def test_the_y_and_z_ratios_carry_a_factor_per_trial():
+    """Between objects y/x and z/x differ (fitted object_ratio_*); within a trial the factor is
+    common to every taxel, so with no per-taxel spread the 16 ratios are equal."""
+    model = replace(TactileSensorModel.ideal(), object_ratio_y_log_sd=0.3, object_ratio_z_log_sd=0.2)
+    pads = [_SensorInstance(model, np.random.default_rng(s)) for s in range(200)]
+    for pad in pads[:3]:
+        assert np.ptp(pad.ratio_y) == 0 and np.ptp(pad.ratio_z) == 0
+    ry = np.log([p.ratio_y[0, 0] for p in pads])
+    rz = np.log([p.ratio_z[0, 0] for p in pads])
+    assert 0.25 < ry.std() < 0.35 and 0.15 < rz.std() < 0.25
+    assert abs(np.mean(np.exp(ry)) - 1.0) < 0.06  # log-normal with mean 1: the fitted levels stay
+    assert np.all(_SensorInstance(TactileSensorModel.ideal(), np.random.default_rng(0)).ratio_y == 1.0)
+    fitted = TactileSensorModel.fitted()
+    assert fitted.object_ratio_y_log_sd > 0 and fitted.object_ratio_z_log_sd > 0
+    assert TrialConfig(tactile_object_ratio_y_log_sd=0.5).sensor_model().object_ratio_y_log_sd == 0.5

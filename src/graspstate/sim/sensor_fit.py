@@ -257,6 +257,8 @@ def fit_sensor(root: os.PathLike | str) -> dict:
     ratio_sd = (0.0, float(np.std(ratio_y)) if ratio_y else 0.0, float(np.std(ratio_z)) if ratio_z else 0.0)
     responses = [fit_half_force(cases, a, float(np.hypot(taxel_sd, ratio_sd[a]))) for a in range(3)]
     log_a = np.log(np.array(list(responses[0][1].values())))
+    # between objects, y and z do not follow x: the spread of each object's y/x and z/x amplitude
+    ratio_obj = [_log_ratio_sd(responses[a][1], responses[0][1]) for a in (1, 2)]
     fit = {
         "source": {"root": str(root), "cases": len(cases), "objects": sorted({c.object for c in cases})},
         "clock": {
@@ -278,6 +280,7 @@ def fit_sensor(root: os.PathLike | str) -> dict:
             "object_gain_log_sd": float(log_a.std(ddof=1)) if len(log_a) > 1 else 0.0,
             "taxel_gain_log_sd": taxel_sd,
             "ratio_y_log_sd": ratio_sd[1], "ratio_z_log_sd": ratio_sd[2],
+            "object_ratio_y_log_sd": ratio_obj[0], "object_ratio_z_log_sd": ratio_obj[1],
             "lift_y_rise_counts": float(np.median(y_rise)) if y_rise else 0.0,
             "relax_per_s": max(0.0, float(np.median(relax))) if relax else 0.0,
         },
@@ -285,6 +288,12 @@ def fit_sensor(root: os.PathLike | str) -> dict:
         "labels": label_statistics(cases),
     }
     return _round(fit)
+
+
+def _log_ratio_sd(amps: dict[str, float], ref: dict[str, float]) -> float:
+    """Spread (sample log-sd) over objects of one axis' amplitude relative to the reference axis'."""
+    r = np.log(np.array([amps[o] / ref[o] for o in sorted(amps)]))
+    return float(r.std(ddof=1)) if len(r) > 1 else 0.0
 
 
 def write_fit(fit: dict, out: os.PathLike | str) -> Path:
@@ -328,7 +337,9 @@ def format_fit(fit: dict) -> str:
             f"{v:.2f}" for v in s["response_half_force_n"]) + " N, A " + " / ".join(
             f"{v:.0f}" for v in s["response_full_counts"]) + " counts",
         f"gain spread: between objects log-sd {s['object_gain_log_sd']:.2f}, over the taxels {s['taxel_gain_log_sd']:.2f}; "
-        f"taxel y/x log-sd {s['ratio_y_log_sd']:.2f}, z/x {s['ratio_z_log_sd']:.2f}; y rise over a lift {s['lift_y_rise_counts']:.1f} counts",
+        f"taxel y/x log-sd {s['ratio_y_log_sd']:.2f}, z/x {s['ratio_z_log_sd']:.2f}; "
+        f"between objects y/x {s.get('object_ratio_y_log_sd', 0.0):.2f}, z/x {s.get('object_ratio_z_log_sd', 0.0):.2f}; "
+        f"y rise over a lift {s['lift_y_rise_counts']:.1f} counts",
         f"relaxation under a held load: {100 * s['relax_per_s']:.2f} % of the reading per s",
     ]
     for name, st in fit.get("labels", {}).items():

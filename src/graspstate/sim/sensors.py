@@ -76,6 +76,10 @@ class TactileSensorModel:
     taxel_gain_log_sd: float = 0.0  # per-taxel gain, log-normal
     ratio_y_log_sd: float = 0.0  # per-taxel spread of y (and z) about x, log-normal with mean 1
     ratio_z_log_sd: float = 0.0
+    # per-trial factor on every taxel's y/x (and z/x): the shear and tangential response differ
+    # between objects (surface, shape) as much as the normal one does, log-normal with mean 1
+    object_ratio_y_log_sd: float = 0.0
+    object_ratio_z_log_sd: float = 0.0
     shear_counts_per_n: float = 0.0  # y/z counts per N of per-taxel shear
     noise_x: float = 0.0  # white noise per reading (counts)
     noise_y: float = 0.0
@@ -114,6 +118,8 @@ class TactileSensorModel:
             full_x=full[0], full_y=full[1], full_z=full[2],
             object_gain_log_sd=s["object_gain_log_sd"], taxel_gain_log_sd=s["taxel_gain_log_sd"],
             ratio_y_log_sd=s["ratio_y_log_sd"], ratio_z_log_sd=s["ratio_z_log_sd"],
+            object_ratio_y_log_sd=s.get("object_ratio_y_log_sd", 0.0),
+            object_ratio_z_log_sd=s.get("object_ratio_z_log_sd", 0.0),
             shear_counts_per_n=s["lift_y_rise_counts"] / (REFERENCE_PAD_SHEAR_N / N_TAXELS),
             noise_x=noise[0], noise_y=noise[1], noise_z=noise[2],
             dead_x=dead[0], dead_y=dead[1], dead_z=dead[2], relax_per_s=s.get("relax_per_s", 0.0),
@@ -151,6 +157,9 @@ class _SensorInstance:
                                  indexing="ij")
         tilt_rows, tilt_cols = rng.normal(0.0, model.tilt_mm, 2) if model.tilt_mm > 0 else (0.0, 0.0)
         self.gap = tilt_rows * rows + tilt_cols * cols
+        # drawn last, so the other draws stay those of a pad without the per-trial ratios
+        self.ratio_y = self.ratio_y * np.exp(rng.normal(-model.object_ratio_y_log_sd**2 / 2, model.object_ratio_y_log_sd))
+        self.ratio_z = self.ratio_z * np.exp(rng.normal(-model.object_ratio_z_log_sd**2 / 2, model.object_ratio_z_log_sd))
         self._loaded_since: float | None = None
 
     def counts(self, forces: np.ndarray) -> np.ndarray:

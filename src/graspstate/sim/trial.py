@@ -96,6 +96,8 @@ class TrialConfig(Config):
     tactile_taxel_gain_log_sd: float = _SENSOR.taxel_gain_log_sd
     tactile_ratio_y_log_sd: float = _SENSOR.ratio_y_log_sd
     tactile_ratio_z_log_sd: float = _SENSOR.ratio_z_log_sd
+    tactile_object_ratio_y_log_sd: float = _SENSOR.object_ratio_y_log_sd
+    tactile_object_ratio_z_log_sd: float = _SENSOR.object_ratio_z_log_sd
     tactile_shear_counts_per_n: float = _SENSOR.shear_counts_per_n
     tactile_noise_x: float = _SENSOR.noise_x
     tactile_noise_y: float = _SENSOR.noise_y

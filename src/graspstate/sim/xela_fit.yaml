@@ -45,6 +45,8 @@ sensor:
   taxel_gain_log_sd: 0.695
   ratio_y_log_sd: 0.9343
   ratio_z_log_sd: 0.8088
+  object_ratio_y_log_sd: 0.2307
+  object_ratio_z_log_sd: 0.1934
   lift_y_rise_counts: 11.3514
   relax_per_s: 0.0211
 object_response_counts:
