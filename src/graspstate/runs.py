@@ -82,13 +82,14 @@ def run_window(config: Mapping[str, Any]) -> WindowSpec:
 
     Runs from before ``interval_mode`` existed spaced frames inside the window ("frame-step").
     """
-    return WindowSpec(config["length"], config["interval"], config.get("interval_mode", "frame-step"))
+    return WindowSpec(config["length"], config["interval"], config.get("interval_mode", "frame-step"),
+                      bool(config.get("reference_frame", False)))
 
 
 def expected_model_config(config: Mapping[str, Any]) -> dict[str, Any]:
     """What the run's best model must have been built with: its name, window length and image size."""
     return {"name": config["model"], "length": config["length"], "image_size": config["image_size"],
-            **config.get("model_config", {})}
+            "reference_frame": bool(config.get("reference_frame", False)), **config.get("model_config", {})}
 
 
 def load_best_model(run: Path | str, config: Mapping[str, Any]) -> nn.Module:

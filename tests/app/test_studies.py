@@ -15,6 +15,7 @@ from graspstate.app.demo import DemoConfig  # noqa: E402
 from graspstate.app.ablation import format_ablation, run_ablation, summarise  # noqa: E402
 from graspstate.app.occlusion import occlusion_maps, run_occlusion  # noqa: E402
 from graspstate.app.view_shift import format_view_shift, run_view_shift  # noqa: E402
+from graspstate.sim.camera import load_camera_ranges  # noqa: E402
 from tests.app.test_demo import TINY  # noqa: E402
 
 VIEWS = {"nominal": {}, "pitch +8 deg": {"camera_pitch_deg": 8.0}}
@@ -35,7 +36,7 @@ def test_view_shift_scores_every_view_on_the_same_trials(view_shift):
     table = (out / "view_shift.md").read_text()
     assert "| fixed view | visual |" in table and "pitch +8 deg" in table
     # the shifted test set holds the same trials as the nominal one: same cases, other camera poses
-    nominal = 68.0
+    nominal = load_camera_ranges().nominal.pitch_deg
     sets = {}
     for root in (p for p in (out / "data").iterdir() if (p / "tofu_box").is_dir()):
         cases = sorted(p.name for p in (root / "tofu_box").iterdir() if not p.name.startswith("."))

@@ -180,3 +180,29 @@ def test_bad_frames_and_config_raise():
         AssessorConfig(on_visual_gap="ignore")
     with pytest.raises(ValueError, match="gap_factor"):
         AssessorConfig(gap_factor=1.0)
+
+
+def test_reference_frame_leads_every_window_from_the_reference_time_on():
+    """WindowSpec.reference: the first frame at or after set_reference_time leads each window, as the
+    loader's windows (with_reference at the start offset); no decision before windows can start there."""
+    from graspstate.data.windows import case_windows, with_reference
+
+    spec = WindowSpec(length=3, interval=1, reference=True)
+    vt, tt = _times(12, 33.3), _times(30, 16.7, offset=3.0)
+    a, rec = _assessor(spec=spec)
+    a.set_reference_time(vt[2] - 1.0)  # the lift start falls just before frame 2
+    vis, tac = _frames(len(vt), (8, 8, 3)), _frames(len(tt), (4, 4, 3))
+    events = sorted([(t, 0, i) for i, t in enumerate(tt)] + [(t, 1, i) for i, t in enumerate(vt)])
+    out = [a.push_visual(vis[i], t) if kind else a.push_tactile(tac[i], t) for t, kind, i in events]
+    decisions = [o for (_, kind, _), o in zip(events, out) if kind and o is not None]
+    offline = case_windows(vt, tt, spec, start_offset=2)
+    assert [w[0] for w in rec.windows] == with_reference(offline.visual, 2).tolist()
+    assert [w[1] for w in rec.windows] == offline.tactile.tolist()
+    assert len(decisions) == len(offline) and decisions[0].window_start == vt[2]
+    a.reset()  # a new trial: the reference is taken again (the first frame, with no time set)
+    assert a._reference is None and a._reference_at is None
+    from graspstate.models import create_model
+
+    plain = create_model("compact_c3d", width=4, length=3, image_size=16)  # trained without a reference
+    with pytest.raises(ValueError, match="reference"):
+        GraspStateAssessor(plain, None, spec)

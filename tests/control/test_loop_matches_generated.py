@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import pytest
 import torch
 
 from graspstate.control.assessor import AssessorConfig, GraspStateAssessor
@@ -28,7 +29,10 @@ from graspstate.sim.trial import TrialConfig, run_trial
 from tests.control.capture import Capture
 
 
-def test_closed_loop_session_gives_the_model_the_generated_cases_windows(tmp_path):
+@pytest.mark.parametrize("reference", [False, True])
+def test_closed_loop_session_gives_the_model_the_generated_cases_windows(tmp_path, reference):
+    """With ``reference`` the window also leads with the frame at the lift start (the loop's
+    ``set_reference_time``; the loader's frame at the start offset)."""
     spec = load_catalogue().get("yogurt_cup")
     trial = TrialConfig(lift_mm=3.0, hold_s=0.05, random_colours=1.0, size_jitter=0.1)
     seed, size, force = 11, 16, 30.0
@@ -41,14 +45,14 @@ def test_closed_loop_session_gives_the_model_the_generated_cases_windows(tmp_pat
 
     first_recorded = math.ceil(trial.record_start_s * trial.camera_hz - 1e-9)
     lift_offset = math.ceil(trial.lift_start_s * trial.camera_hz - 1e-9) - first_recorded  # the demo's start_offset
-    window = WindowSpec(length=5)
+    window = WindowSpec(length=5, reference=reference)
     ds = GSAWindowDataset(tmp_path, None, window, image_size=size, start_offsets=lift_offset, progress=False)
     stats = dataclasses.replace(ds.compute_stats(), tactile_norm="window")
     ds.set_stats(stats)
     assert len(ds) >= 5
 
     torch.manual_seed(0)
-    model = Capture(create_model("compact_c3d", image_size=size, width=4).eval())
+    model = Capture(create_model("compact_c3d", image_size=size, width=4, reference_frame=reference).eval())
     assessor = GraspStateAssessor(model, stats, window, AssessorConfig(time_units_per_second=1000.0))
     trace = run_closed_loop(spec, assessor, create_controller("hold"), "sliding", loop_config, trial)
     assert trace.seed == seed and trace.outcome["label"] == result.label

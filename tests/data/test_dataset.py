@@ -58,6 +58,25 @@ def test_window_frames_are_the_aligned_frames(tiny, length, interval):
     assert ds.window_start[k0].tolist() == found.starts.tolist()
 
 
+def test_reference_frame_leads_every_window_with_the_frame_at_the_start_offset(tiny):
+    """WindowSpec.reference: m + 1 visual frames, the first the case's frame at its start offset;
+    the same windows (starts, tactile frames) as without it."""
+    spec = WindowSpec(3, 1, reference=True)
+    assert spec.visual_length == 4 and WindowSpec.from_dict(spec.to_dict()) == spec
+    ds = GSAWindowDataset(tiny, ["appbox"], spec, 32, start_offsets={"appbox": 2})
+    plain = GSAWindowDataset(tiny, ["appbox"], WindowSpec(3, 1), 32, start_offsets={"appbox": 2})
+    assert len(ds) == len(plain) and ds.window_start.tolist() == plain.window_start.tolist()
+    rec = read_case(tiny / "appbox" / ds.case_keys[0].split("/")[1])
+    for k in np.flatnonzero(ds.window_case == 0)[[0, -1]]:
+        visual, tactile, _ = ds[int(k)]
+        start = int(ds.window_start[k])
+        frames = rec.visual[[2, start, start + 1, start + 2]].transpose(3, 0, 1, 2) / 255.0
+        assert visual.shape == (3, 4, 32, 32) and np.allclose(visual.numpy(), frames, atol=1e-6)
+        assert torch.equal(tactile, plain[int(k)][1])
+    with pytest.raises(ValueError, match="reference must be true or false"):
+        WindowSpec(3, 1, reference="yes")
+
+
 def test_resize_to_image_size(tiny):
     ds = GSAWindowDataset(tiny, ["appbox"], WindowSpec(3, 1), image_size=16)
     rec = read_case(tiny / "appbox" / ds.case_keys[0].split("/")[1])

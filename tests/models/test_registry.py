@@ -114,7 +114,7 @@ def test_yaml_configs(tmp_path):
     path.write_text("name: compact_c3d\nimage_size: 32\nlength: 4\nwidth: 8\n")
     model = create_model_from_yaml(path)
     assert model.config == {
-        "name": "compact_c3d", "modality": "fusion", "length": 4, "image_size": 32, "num_classes": 3,
+        "name": "compact_c3d", "modality": "fusion", "length": 4, "image_size": 32, "num_classes": 3, "reference_frame": False,
         "width": 8, "dropout": 0.2, "modality_dropout": 0.3,
     }
     (tmp_path / "family.yaml").write_text("length: 6\ndropout: 0.3\n")
@@ -138,3 +138,17 @@ def test_cuda_matches_cpu(config):
         received = model(*(None if x is None else x.cuda() for x in (visual, tactile)))
     assert received.device.type == "cuda"
     assert torch.allclose(received.cpu(), expected, atol=1e-3)
+
+
+def test_reference_frame_adds_one_visual_frame_and_cnn_lstm_refuses_it():
+    import torch
+
+    model = create_model("compact_c3d", width=4, length=3, image_size=16, reference_frame=True)
+    assert model.visual_shape() == (3, 4, 16, 16) and model.tactile_shape()[1] == 6  # m + 1 frames, still 2m taxel frames
+    visual, tactile = model.example_inputs(2)
+    assert model.eval()(visual, tactile).shape == (2, 3)
+    with pytest.raises(ValueError, match="visual input: expected shape"):
+        model(torch.zeros(2, 3, 3, 16, 16), tactile)  # a window without its reference frame
+    with pytest.raises(ValueError, match="reference_frame is not supported"):
+        create_model("cnn_lstm", length=3, image_size=16, reference_frame=True)
+    assert create_model("cnn_lstm", length=3, image_size=16, reference_frame=True, modality="tactile")

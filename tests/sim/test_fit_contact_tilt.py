@@ -45,10 +45,12 @@ def test_the_script_scores_every_tilt_and_names_the_best(tmp_path, real_tactile_
         (case / "tactile").mkdir(parents=True)
         np.save(case / "tactile_forces.npy", _even(load, 95).astype(np.float32))
         np.save(case / "tactile" / "tactile_time_list.npy", 1.5e12 + np.arange(95) * 15.2)
-    monkeypatch.setattr(sys, "argv", ["fit_contact_tilt.py", str(tmp_path / "sim"), str(real), "--tilts", "0,0.25"])
+    monkeypatch.setattr(sys, "argv", ["fit_contact_tilt.py", str(tmp_path / "sim"), str(real), "--tilts", "0,0.25",
+                                      "--means", "0,0.1"])
     _script().main()
     out = capsys.readouterr().out
-    assert "tilt 0.000" in out and "tilt 0.250" in out and "best:" in out
+    assert "tilt 0.000" in out and "tilt 0.250" in out and "best tilt:" in out
+    assert "mean 0.000: x_top_share" in out and "mean 0.100: x_top_share" in out and "best mean tilt:" in out
     (tmp_path / "empty").mkdir()
     monkeypatch.setattr(sys, "argv", ["fit_contact_tilt.py", str(tmp_path / "empty"), str(real)])
     with pytest.raises(SystemExit, match="no tactile_forces"):

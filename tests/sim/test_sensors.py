@@ -145,3 +145,21 @@ def test_the_y_and_z_ratios_carry_a_factor_per_trial():
     fitted = TactileSensorModel.fitted()
     assert fitted.object_ratio_y_log_sd > 0 and fitted.object_ratio_z_log_sd > 0
     assert TrialConfig(tactile_object_ratio_y_log_sd=0.5).sensor_model().object_ratio_y_log_sd == 0.5
+
+
+def test_the_fitted_pad_loads_rows_0_1_first_on_a_light_grip():
+    """The mean row tilt (CONTACT_TILT_MEAN_MM): averaged over trials, a light grip loads rows 0-1
+    more than rows 2-3 (the real pad's x_top_share 0.75 sliding); a firm one nearly evenly."""
+    from graspstate.sim.sensors import CONTACT_TILT_MEAN_MM, foundation_shares
+
+    model = TactileSensorModel.fitted()
+    assert model.tilt_mean_mm == CONTACT_TILT_MEAN_MM > 0
+    cover = np.ones((4, 4))
+    light, firm = [], []
+    for s in range(200):
+        gap = _SensorInstance(model, np.random.default_rng(s)).gap
+        light.append(foundation_shares(cover, gap, 0.5, model.foundation_n_per_mm)[:2].sum())
+        firm.append(foundation_shares(cover, gap, 30.0, model.foundation_n_per_mm)[:2].sum())
+    assert np.mean(light) > 0.57 and 0.45 < np.mean(firm) < np.mean(light) - 0.05
+    flat = _SensorInstance(replace(model, tilt_mm=0.0, tilt_mean_mm=0.0), np.random.default_rng(0)).gap
+    assert foundation_shares(cover, flat, 0.5, model.foundation_n_per_mm)[:2].sum() == pytest.approx(0.5)

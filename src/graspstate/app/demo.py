@@ -75,6 +75,9 @@ class DemoConfig(Config):
     batch_size: int = option(32, "windows per batch", min=1)
     lr: float = option(1e-3, "learning rate", gt=0)
     data_fraction: float = option(0.5, "fraction of each split's windows used per run", gt=0, max=1)
+    reference_frame: bool = option(True, "visual and fusion windows start with the frame at the lift start "
+                                   "(TrainConfig.reference_frame; beyond the paper: a slip is a pixel per window, "
+                                   "the whole slip so far against that frame; docs/results/camera.md)")
     start_offset: int | None = option(
         None, "visual frames skipped at the start of every case (default: up to the first frame of the lift)", min=0)
     augment: bool | dict[str, float] = option(
@@ -196,6 +199,7 @@ def train_variant(config: DemoConfig, data: Path, held: list[str], modality: str
         "device": "cpu", "amp": False, "data_fraction": config.data_fraction, "augment": config.augment,
         "start_offset": config.window_start_offset(), "tactile_norm": config.tactile_norm,
         "cache_dir": str(data.parent / f"{data.name}-cache"),
+        **({"reference_frame": True} if config.reference_frame and modality != "tactile" else {}),
     }, source="demo")
     # one folder per training setting: a finished run is reused (resume returns at once), an
     # interrupted one continues, and a changed setting never collides with an old checkpoint

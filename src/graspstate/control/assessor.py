@@ -186,6 +186,8 @@ class GraspStateAssessor:
             image_size = cfg.image_size
         if cfg is not None and getattr(cfg, "length", spec.length) != spec.length:
             raise ValueError(f"model expects windows of {cfg.length} frames but the WindowSpec has length {spec.length}")
+        if cfg is not None and bool(getattr(cfg, "reference_frame", spec.reference)) != spec.reference:
+            raise ValueError(f"model reference_frame={cfg.reference_frame} but the WindowSpec has reference={spec.reference}")
         self.model = model.eval()
         self.preprocess = WindowPreprocess(stats, image_size)
         self._uses = (getattr(cfg, "uses_visual", True), getattr(cfg, "uses_tactile", True))
@@ -197,6 +199,9 @@ class GraspStateAssessor:
         self._disagree = 0  # undecided camera ticks in a row with the tactile clock off the camera's
         self._tactile_since_tick = 0
         self._usual_lead: float | None = None  # camera stamp - newest tactile stamp at decisions
+        # the reference frame (WindowSpec.reference): the first camera frame at or after _reference_at
+        self._reference: tuple[float, np.ndarray] | None = None
+        self._reference_at: float | None = None
         self.status = "filling"
         self.counters: dict[str, int] = dict.fromkeys(
             (
@@ -274,6 +279,8 @@ class GraspStateAssessor:
                 vis.drop_before(len(vis.times))
         vis.times.append(t)
         vis.frames.append(frame)
+        if self.spec.reference and self._reference is None and (self._reference_at is None or t >= self._reference_at):
+            self._reference = (t, frame)
         vis.drop_before(max(0, len(vis.times) - (self.spec.span + 1)))
         # tactile frames at or before the oldest camera frame can never enter a window again
         self._tactile.drop_before(bisect.bisect_right(self._tactile.times, vis.times[0]))
@@ -286,7 +293,13 @@ class GraspStateAssessor:
         if found is None:
             return self._none("short_tactile")
         v_idx, t_idx = found
-        visual = np.stack([vis.frames[i] for i in v_idx])
+        frames = [vis.frames[i] for i in v_idx]
+        if self.spec.reference:
+            # offline, windows start at the reference frame or later: none before it exists
+            if self._reference is None or vis.times[v_idx[0]] < self._reference[0]:
+                return self._none("filling")
+            frames.insert(0, self._reference[1])
+        visual = np.stack(frames)
         tactile = np.stack([self._tactile.frames[i] for i in t_idx])
         probs = self.probabilities(visual, tactile)
         self.status = "assessed"
@@ -316,8 +329,17 @@ class GraspStateAssessor:
         last = self._visual.times[-1] if self._visual.times else None
         return last is None or now - last > self.config.stall_periods * self.config.visual_period
 
+    def set_reference_time(self, t: float | None) -> None:
+        """The reference frame (``WindowSpec.reference``) is the first camera frame stamped at or after
+        ``t`` (the lift start, where the training windows start); None (the default after
+        :meth:`reset`): the first frame pushed. No decision comes before its windows can start there."""
+        self._reference_at = None if t is None else float(t)
+        if self._reference is not None and self._reference_at is not None and self._reference[0] < self._reference_at:
+            self._reference = None
+
     def reset(self) -> None:
-        """Forget all buffered frames and clock offsets (a new trial); counters are kept."""
+        """Forget all buffered frames, the reference frame and clock offsets (a new trial); counters are kept."""
+        self._reference, self._reference_at = None, None
         self._visual, self._tactile, self.status = _Stream(), _Stream(), "filling"
         self._clocks = {"visual": _Clock(), "tactile": _Clock()}
         self._disagree = self._tactile_since_tick = 0

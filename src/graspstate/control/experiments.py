@@ -209,6 +209,8 @@ def run_closed_loop(spec, assessor: GraspStateAssessor, controller: Controller, 
     assessor.reset()
     size = config.camera_size or assessor.preprocess.image_size
     trial_config = trial_config or TrialConfig()
+    # a reference frame (WindowSpec.reference) is the view at the lift start, where training windows start
+    assessor.set_reference_time(trial_config.time_base_ms + 1000.0 * trial_config.lift_start_s)
     seed = config.seed if draw is None else session_seed(config.seed, spec.name, start, draw)
     trace = TrialTrace(spec.name, start, controller.name, seed=seed, draw=draw or 0, lift_mm=trial_config.lift_mm)
     with _torch_threads(config.threads), GraspSession(

@@ -27,7 +27,7 @@ from graspstate.data.normalize import ChannelStats, compute_stats
 from graspstate.data.sources import CaseSource, CsvCase, JpgCase, is_tactile_only
 from graspstate.data.splits import Split
 from graspstate.data.validate import check_case
-from graspstate.data.windows import WindowSpec, case_windows, resolve_offset
+from graspstate.data.windows import WindowSpec, case_windows, resolve_offset, with_reference
 
 
 @dataclass
@@ -135,7 +135,8 @@ class GSAWindowDataset(Dataset):
                     raise
                 self.report.skipped_cases.append((str(ref.path), str(exc)))
                 continue
-            found = case_windows(source.visual_times, source.tactile_times, spec, resolve_offset(start_offsets, ref.object))
+            offset = resolve_offset(start_offsets, ref.object)
+            found = case_windows(source.visual_times, source.tactile_times, spec, offset)
             self.report.skipped_windows += found.skipped
             self.report.skipped_empty_windows += found.skipped_empty
             if not len(found) and not found.skipped:
@@ -143,13 +144,13 @@ class GSAWindowDataset(Dataset):
             if source.nominal_times:
                 self.report.nominal_time_cases.append(ref.key)
             case_of.append(np.full(len(found), len(self.sources), dtype=np.int64))
-            vidx.append(found.visual)
+            vidx.append(with_reference(found.visual, offset) if spec.reference else found.visual)
             tidx.append(found.tactile)
             labels.append(np.full(len(found), ref.label, dtype=np.int64))
             self.sources.append(source)
         m = spec.length
         self.window_case = np.concatenate(case_of) if case_of else np.zeros(0, np.int64)
-        self._vidx = np.concatenate(vidx) if vidx else np.zeros((0, m), np.int64)
+        self._vidx = np.concatenate(vidx) if vidx else np.zeros((0, spec.visual_length), np.int64)
         self._tidx = np.concatenate(tidx) if tidx else np.zeros((0, 2 * m), np.int64)
         self.labels = np.concatenate(labels) if labels else np.zeros(0, np.int64)
         self.report.cases, self.report.windows = len(self.sources), len(self.labels)
@@ -186,7 +187,7 @@ class GSAWindowDataset(Dataset):
         if self.load_visual:
             visual = to_tensor(source.visual(self._vidx[k]), *self._visual_affine)
         else:
-            visual = torch.zeros((3, self.spec.length, 0, 0))
+            visual = torch.zeros((3, self.spec.visual_length, 0, 0))
         tactile = torch.from_numpy(self._stats_or_identity.tactile_window(source.tactile(self._tidx[k])))
         return visual, tactile, int(self.labels[k])
 
@@ -198,7 +199,7 @@ class GSAWindowDataset(Dataset):
     @property
     def window_start(self) -> np.ndarray:
         """Visual index of each window's first frame."""
-        return self._vidx[:, 0].copy()
+        return self._vidx[:, int(self.spec.reference)].copy()
 
     def class_counts(self) -> np.ndarray:
         """Windows per label (sliding, appropriate, excessive)."""

@@ -21,6 +21,12 @@ second pair of tactile stamps, so the window starting at virtual frame ``i`` hol
 tactile frames ``2i, ..., 2i + 2m - 1`` (with frame spacing ``d``: every ``d``-th of
 ``2i ... 2i + 2md - 1``); windows start every second tactile frame (every ``2s``-th in the
 window-step mode), and nothing else about windows changes.
+
+A **reference frame** (``WindowSpec.reference``, beyond the paper): every window's visual input
+starts with one more frame, the case's frame at the start offset (the lift start in the demo), so
+``m + 1`` frames: ``reference, i, i+d, ...``. Within a window (0.17 s) a slip moves the object by
+about a pixel; against the frame at the lift start it has moved by the whole slip so far. The
+window itself, its tactile frames and which windows exist do not change.
 """
 
 from __future__ import annotations
@@ -47,6 +53,8 @@ class WindowSpec:
     length: int = 5
     interval: int = 1
     interval_mode: str = "window-step"
+    reference: bool = False  # the visual input starts with the case's frame at the start offset
+
 
     def __post_init__(self) -> None:
         for name in ("length", "interval"):
@@ -55,6 +63,13 @@ class WindowSpec:
                 raise ValueError(f"WindowSpec.{name} must be an integer >= 1, got {value!r}")
         if self.interval_mode not in INTERVAL_MODES:
             raise ValueError(f"WindowSpec.interval_mode must be one of {list(INTERVAL_MODES)}, got {self.interval_mode!r}")
+        if not isinstance(self.reference, (bool, np.bool_)):
+            raise ValueError(f"WindowSpec.reference must be true or false, got {self.reference!r}")
+
+    @property
+    def visual_length(self) -> int:
+        """Visual frames of a window's model input: ``m``, plus the reference frame when set."""
+        return self.length + int(self.reference)
 
     @property
     def tactile_length(self) -> int:
@@ -77,9 +92,10 @@ class WindowSpec:
 
     @classmethod
     def from_dict(cls, data: Mapping) -> "WindowSpec":
-        unknown = set(data) - {"length", "interval", "interval_mode"}
+        unknown = set(data) - {"length", "interval", "interval_mode", "reference"}
         if unknown:
-            raise ValueError(f"unknown WindowSpec field(s) {sorted(unknown)}: expected length, interval, interval_mode")
+            raise ValueError(f"unknown WindowSpec field(s) {sorted(unknown)}: expected length, interval, interval_mode, "
+                             "reference")
         return cls(**data)
 
     def to_dict(self) -> dict:
@@ -159,6 +175,13 @@ def case_windows(
     last = len(visual_times) - 1 - spec.span  # the last start whose closing frame exists
     starts = np.arange(start_offset, last + 1, spec.start_step, dtype=np.int64)
     return windows_at(visual_times, tactile_times, starts, spec)
+
+
+def with_reference(visual: np.ndarray, reference_index: int) -> np.ndarray:
+    """Visual indices ``[W, m]`` -> ``[W, m + 1]``: each row led by the case's reference frame."""
+    visual = np.asarray(visual, dtype=np.int64)
+    lead = np.full((len(visual), 1), int(reference_index), dtype=np.int64)
+    return np.concatenate([lead, visual.reshape(len(visual), -1)], axis=1)
 
 
 def window_at(

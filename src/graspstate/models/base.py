@@ -29,6 +29,8 @@ class ModelConfig(Config):
     length: int = option(5, "visual frames per window m; the tactile window has 2m", min=1)
     image_size: int = option(112, "side of the square visual input, in pixels", min=1)
     num_classes: int = option(3, "output classes", min=2)
+    reference_frame: bool = option(False, "the visual input starts with the case's reference frame (the view at "
+                                   "the lift start): m + 1 frames (data.windows)")
 
     # Families narrow these; checked on construction so a bad config fails before any allocation.
     supported_modalities: ClassVar[tuple[str, ...]] = MODALITIES
@@ -50,6 +52,11 @@ class ModelConfig(Config):
     @property
     def uses_tactile(self) -> bool:
         return self.modality in ("fusion", "tactile")
+
+    @property
+    def visual_len(self) -> int:
+        """Visual frames of the input: ``m``, plus the reference frame when set."""
+        return self.length + int(self.reference_frame)
 
     @property
     def tactile_len(self) -> int:
@@ -80,7 +87,7 @@ class GraspStateModel(nn.Module):
     def visual_shape(self) -> tuple[int, int, int, int]:
         """Per-sample visual shape (channels, frames, height, width)."""
         size = self.cfg.image_size
-        return (INPUT_CHANNELS, self.cfg.length, size, size)
+        return (INPUT_CHANNELS, self.cfg.visual_len, size, size)
 
     def tactile_shape(self) -> tuple[int, int, int, int]:
         """Per-sample tactile shape (axes, frames, rows, columns)."""

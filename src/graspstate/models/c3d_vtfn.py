@@ -172,7 +172,7 @@ class C3DVTFN(GraspStateModel):
     def __init__(self, cfg: C3DVTFNConfig) -> None:
         super().__init__(cfg)
         arch = cfg.architecture
-        self.visual = VisualC3D(cfg.length, cfg.image_size, cfg.dropout, arch) if cfg.uses_visual else None
+        self.visual = VisualC3D(cfg.visual_len, cfg.image_size, cfg.dropout, arch) if cfg.uses_visual else None
         self.tactile = TactileC3D(cfg.tactile_len, arch, cfg.tactile_fc) if cfg.uses_tactile else None
         fused = (VISUAL_FEATURES if self.visual else 0) + (self.tactile.out_features if self.tactile else 0)
         self.fc3 = nn.Linear(fused, HIDDEN)

@@ -17,6 +17,7 @@ from torch import nn
 
 from graspstate.domain import INPUT_CHANNELS, TACTILE_PER_VISUAL, TAXELS
 from graspstate.models.base import GraspStateModel, ModelConfig, check_positive_int, check_probability
+from graspstate.config import ConfigError
 from graspstate.models.blocks import xavier_init
 from graspstate.models.registry import register_model
 
@@ -33,6 +34,9 @@ class CNNLSTMConfig(ModelConfig):
         super().__post_init__()
         check_probability(self, "dropout")
         check_positive_int(self, "hidden_size")
+        if self.reference_frame and self.uses_visual:
+            # each LSTM step pairs one camera frame with two tactile frames: a reference frame has no pair
+            raise ConfigError("cnn_lstm: reference_frame is not supported with the camera (one step per frame pair)")
 
 
 def _conv2d_block(widths: list[int], pool: bool) -> nn.Sequential:

@@ -64,7 +64,7 @@ class CompactC3D(GraspStateModel):
         self.visual = None
         self.tactile = None
         if cfg.uses_visual:
-            stack = Conv3dStack((INPUT_CHANNELS, cfg.length, cfg.image_size, cfg.image_size), source="compact visual branch")
+            stack = Conv3dStack((INPUT_CHANNELS, cfg.visual_len, cfg.image_size, cfg.image_size), source="compact visual branch")
             stack.conv("stem", w, kernel=(1, 4, 4), stride=(1, 4, 4), padding=0, batch_norm=True)
             stack.conv("conv1", 2 * w, stride=(1, 2, 2), batch_norm=True)
             stack.conv("conv2", 4 * w, stride=(2, 2, 2), batch_norm=True)

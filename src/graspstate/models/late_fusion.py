@@ -43,7 +43,7 @@ class LateFusion(GraspStateModel):
 
     def __init__(self, cfg: LateFusionConfig) -> None:
         super().__init__(cfg)
-        self.visual = VisualC3D(cfg.length, cfg.image_size, cfg.dropout, cfg.architecture)
+        self.visual = VisualC3D(cfg.visual_len, cfg.image_size, cfg.dropout, cfg.architecture)
         self.tactile = TactileC3D(cfg.tactile_len, cfg.architecture, cfg.tactile_fc)
         self.visual_head = mlp([VISUAL_FEATURES, HIDDEN, cfg.num_classes], dropout=cfg.dropout, final_activation=False)
         self.tactile_head = mlp([self.tactile.out_features, HIDDEN, cfg.num_classes], final_activation=False)

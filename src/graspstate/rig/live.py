@@ -102,6 +102,8 @@ def run_trial(rig: Rig, assessor: GraspStateAssessor | None, controller: Control
             last_frame_wall = time.monotonic()
             if first_index is None:
                 first_index, first_stamp = frame.index, (t0 if t0 is not None else frame.time_s)
+                if assessor is not None:  # a reference frame (WindowSpec.reference): the view at the lift start
+                    assessor.set_reference_time((first_stamp + proto.lift_at_s) * 1000.0)
             n = frame.index - first_index
             stamp = frame.time_s if cfg.camera.stamps == "receipt" else first_stamp + n / proto.camera_hz
             # the pad's sample just before this frame may still be on its way (another socket)

@@ -9,11 +9,14 @@
 # TrialConfig.camera_{dx,dy,dz}_mm / camera_{pitch,roll,fov}_deg; view_jitter = s draws, per trial,
 # a uniform offset in +- s x each range below (s = 1: the full ranges). Each drawn pose is written
 # in the case's camera_pose.npy (columns: x_mm, y_mm, z_mm, pitch_deg, roll_deg, fovy_deg).
+# (Session 5: lowered and tilted from [0, -45, 115] mm, 68 deg, 58 deg, so the fingertips and the
+# object's side are in view and a slip shows as the object sinking between the fingers: visual-only
+# F1 with a reference frame 88.1 / 89.3 / 86.7 against 74.5 / 77.4 / 87.3, seeds 0-2, docs/results/camera.md.)
 nominal:
-  pos_mm: [0.0, -45.0, 115.0]  # behind the fingers' plane (-y) and above the pads
-  pitch_deg: 68.0              # view direction below the horizontal, looking towards +y
+  pos_mm: [0.0, -65.0, 95.0]   # behind the fingers' plane (-y) and above the pads
+  pitch_deg: 53.0              # view direction below the horizontal, looking towards +y
   roll_deg: 0.0
-  fovy_deg: 58.0               # vertical field of view of the square (cropped) frame
+  fovy_deg: 66.0               # vertical field of view of the square (cropped) frame
   supersample: 2               # rendered at this many times the image size, then area-resized (anti-aliasing)
 view_jitter:                   # +- ranges at view_jitter = 1
   x_mm: 12.0

@@ -29,14 +29,14 @@ from graspstate.sim.sensor_fit import trial_statistics
 WIDEN = 0.25
 COURSE_POINTS = 40
 STATS = ("mean_x", "mean_y", "mean_z", "x_early", "x_late", "x_trend", "zero_channels", "saturated_share",
-         "x_taxel_std", "noise_x", "noise_y", "noise_z", "rows", "step_ms")
+         "x_taxel_std", "x_top_share", "noise_x", "noise_y", "noise_z", "rows", "step_ms")
 
 
 def case_statistics(counts: np.ndarray, times: np.ndarray) -> dict[str, float]:
     """The compared statistics of one case (``counts`` uint8 [N, 4, 4, 3], ``times`` ms)."""
     st = trial_statistics(np.asarray(counts).reshape(len(counts), 16, 3))
     out = {f"mean_{a}": st["mean"][i] for i, a in enumerate("xyz")}
-    out.update({k: st[k] for k in ("x_early", "x_late", "zero_channels", "saturated_share", "x_taxel_std")})
+    out.update({k: st[k] for k in ("x_early", "x_late", "zero_channels", "saturated_share", "x_taxel_std", "x_top_share")})
     out["x_trend"] = st["x_late"] - st["x_early"]
     out.update({f"noise_{a}": st["step_noise_counts"][i] for i, a in enumerate("xyz")})
     out["rows"] = float(len(counts))

@@ -38,6 +38,7 @@ import numpy as np
 import yaml
 
 from graspstate.data.layout import LABELS, DataFormatError, TactileCSV, read_tactile_csv
+from graspstate.domain import TAXEL_GRID
 
 FIT_PATH = Path(__file__).with_name("xela_fit.yaml")
 AXES = ("x", "y", "z")
@@ -217,8 +218,17 @@ def trial_statistics(counts: np.ndarray) -> dict:
         "zero_share": float((v == 0).mean()),
         "saturated_share": float((v >= 1.0).mean()),
         "x_taxel_std": float(v[..., 0].std(axis=1).mean()),
+        "x_top_share": top_share(counts),
         "step_noise_counts": diffs.tolist(),
     }
+
+
+def top_share(counts: np.ndarray) -> float:
+    """Share of the trial's x load on the first two rows of the 4x4 grid (0.5: even; 0.5 with no load).
+
+    Level-free: it tells which side of the pad a grip loads first (a light real grip loads rows 0-1)."""
+    x = np.asarray(counts, np.float64).reshape(len(counts), *TAXEL_GRID, 3)[..., 0].sum(axis=(0, 2))
+    return float(x[: TAXEL_GRID[0] // 2].sum() / x.sum()) if x.sum() > 0 else 0.5
 
 
 def fit_sensor(root: os.PathLike | str) -> dict:

@@ -51,6 +51,11 @@ ELASTOMER_TAU_S = 0.03  # the pad's cover follows the contact force with this ti
 # two matters; the stiffness is chosen, the tilt is fitted to the real recordings by
 # ``scripts/fit_contact_tilt.py`` (the compare distance over a grid, docs/results/sim-to-real.md).
 CONTACT_TILT_MM = 0.25  # sd of the gap step per taxel pitch (6 mm): ~2.4 degrees (fitted, see above)
+# The real pad is not only tilted at random: on every real object a light grip loads the first two
+# rows of the recorded grid first (their share of x: 0.78 sliding, 0.54 appropriate, 0.49 excessive),
+# i.e. the fingers close a little out of parallel. The mean row tilt (gap growing from row 0 to
+# row 3) is fitted by the same script on the compare distance, which counts that share.
+CONTACT_TILT_MEAN_MM = 0.10  # mm per taxel pitch (fitted: x_top_share distance 0.052 vs 0.163 at 0)
 FOUNDATION_N_PER_MM = 1.0  # per taxel
 # The y rise over a real lift (fitted, counts) is turned into counts per newton of shear with the
 # shear one pad carries for a reference object of 0.2 kg (half its weight): the real objects'
@@ -89,6 +94,7 @@ class TactileSensorModel:
     dead_z: float = 0.0
     relax_per_s: float = 0.0  # relative fall of a held load's reading per second (elastomer creep)
     tilt_mm: float = 0.0  # sd of the pad-object gap step per taxel pitch, drawn per trial (see CONTACT_TILT_MM)
+    tilt_mean_mm: float = 0.0  # mean of the row tilt: > 0, the gap grows from row 0 to row 3 (CONTACT_TILT_MEAN_MM)
     foundation_n_per_mm: float = FOUNDATION_N_PER_MM  # per-taxel stiffness of the contact (elastic foundation)
 
     def __post_init__(self) -> None:
@@ -123,7 +129,7 @@ class TactileSensorModel:
             shear_counts_per_n=s["lift_y_rise_counts"] / (REFERENCE_PAD_SHEAR_N / N_TAXELS),
             noise_x=noise[0], noise_y=noise[1], noise_z=noise[2],
             dead_x=dead[0], dead_y=dead[1], dead_z=dead[2], relax_per_s=s.get("relax_per_s", 0.0),
-            tilt_mm=CONTACT_TILT_MM,
+            tilt_mm=CONTACT_TILT_MM, tilt_mean_mm=CONTACT_TILT_MEAN_MM,
         )
 
     @classmethod
@@ -156,6 +162,7 @@ class _SensorInstance:
         rows, cols = np.meshgrid(np.arange(shape[0]) - (shape[0] - 1) / 2, np.arange(shape[1]) - (shape[1] - 1) / 2,
                                  indexing="ij")
         tilt_rows, tilt_cols = rng.normal(0.0, model.tilt_mm, 2) if model.tilt_mm > 0 else (0.0, 0.0)
+        tilt_rows += model.tilt_mean_mm
         self.gap = tilt_rows * rows + tilt_cols * cols
         # drawn last, so the other draws stay those of a pad without the per-trial ratios
         self.ratio_y = self.ratio_y * np.exp(rng.normal(-model.object_ratio_y_log_sd**2 / 2, model.object_ratio_y_log_sd))

@@ -107,6 +107,7 @@ class TrialConfig(Config):
     tactile_dead_z: float = _SENSOR.dead_z
     tactile_relax_per_s: float = _SENSOR.relax_per_s
     tactile_tilt_mm: float = _SENSOR.tilt_mm
+    tactile_tilt_mean_mm: float = _SENSOR.tilt_mean_mm
     tactile_foundation_n_per_mm: float = _SENSOR.foundation_n_per_mm
     time_base_ms: float = 1.5645566e12  # epoch-ms style time stamps start here (a real-data era)
     # the wrist camera and the scene's look (sim/camera.py; ranges in sim/camera.yaml); visual only,

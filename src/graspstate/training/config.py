@@ -63,6 +63,8 @@ class TrainConfig(Config):
         None, "what interval steps: window-step (window starts, frames consecutive: the reference's reading) or "
         "frame-step (frames inside a window); see data.windows", choices=INTERVAL_MODES)
     image_size: int | None = option(None, "side of the square model input, in pixels (frames are resized to it)", min=1)
+    reference_frame: bool = option(False, "beyond the paper: each window's visual input starts with the case's frame "
+                                   "at the start offset (the lift start), m + 1 frames (data.windows)")
     start_offset: int | str | dict[str, int] | None = option(
         None, "visual frames skipped at the start of every case: an integer, {object: frames} (missing objects 0), "
         f"or one of {', '.join(sorted(START_OFFSET_PRESETS))} (the reference loader's per-object offsets)", min=0)
@@ -126,8 +128,9 @@ class TrainConfig(Config):
             raise ConfigError(f"augment: {err}") from None
 
     def window_spec(self) -> WindowSpec:
-        """The :class:`~graspstate.data.windows.WindowSpec` of ``length``, ``interval``, ``interval_mode``."""
-        return WindowSpec(self.length, self.interval, self.interval_mode)
+        """The :class:`~graspstate.data.windows.WindowSpec` of ``length``, ``interval``, ``interval_mode``,
+        ``reference_frame``."""
+        return WindowSpec(self.length, self.interval, self.interval_mode, self.reference_frame)
 
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.to_dict(), sort_keys=False)

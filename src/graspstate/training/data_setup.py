@@ -30,7 +30,7 @@ from graspstate.training.loop import DatasetError, RunData, dataset_labels
 
 def model_options(config: TrainConfig) -> dict[str, Any]:
     """``create_model`` options: ``model_config`` plus the window length and image size of the run."""
-    implied = {"length": config.length, "image_size": config.image_size}
+    implied = {"length": config.length, "image_size": config.image_size, "reference_frame": config.reference_frame}
     for key, value in implied.items():
         if key in config.model_config and config.model_config[key] != value:
             raise ConfigError(f"model_config.{key}={config.model_config[key]!r} contradicts {key}={value!r}; "

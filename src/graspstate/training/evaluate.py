@@ -136,7 +136,6 @@ def evaluate_on_dataset(run: Path, config: TrainConfig, data: Path | str, progre
 
     from graspstate.data.dataset import GSAWindowDataset
     from graspstate.data.normalize import ChannelStats
-    from graspstate.data.windows import WindowSpec
     from graspstate.training.data_setup import STATS_FILE, check_modalities, uses_visual
     from graspstate.training.distributed import resolve_device
     from graspstate.training.loop import predict
@@ -144,7 +143,7 @@ def evaluate_on_dataset(run: Path, config: TrainConfig, data: Path | str, progre
 
     data = Path(data)
     stats = ChannelStats.load(run / STATS_FILE)
-    dataset = GSAWindowDataset(data, None, WindowSpec(config.length, config.interval), config.image_size, stats,
+    dataset = GSAWindowDataset(data, None, config.window_spec(), config.image_size, stats,
                                progress=progress, load_visual=uses_visual(config))
     check_modalities(config, dataset, data)
     if len(dataset) == 0:
