@@ -31,10 +31,12 @@ def test_demo_writes_one_report_with_every_section(demo, capsys):
                     "## Closed-loop grasp adjustment", "### Control curves"):
         assert heading in text
     for modality in ("fusion", "visual", "tactile"):
-        assert re.search(rf"\| compact_c3d \| {modality} \| \d+\.\d \|", text), f"no metrics row for {modality}"
+        model = "compact_experts" if modality == "fusion" else "compact_c3d"  # DemoConfig.fusion: experts
+        assert re.search(rf"\| {model} \| {modality} \| \d+\.\d \|", text), f"no metrics row for {modality}"
     assert re.search(r"Assessor latency per camera tick .*: median of the trials' medians \d+\.\d\d ms", text)
     assert "| hold | excessive | 1 |" in text and "| paper-corrected | excessive | 1 |" in text
-    assert re.search(r"Model in the loop: \*\*compact_c3d \((fusion|visual|tactile)\)\*\* \(best validation F1", text)
+    assert re.search(r"Model in the loop: \*\*compact_(c3d|experts) \((fusion|visual|tactile)\)\*\* \(best validation F1", text)
+    assert "assembled from their trained weights" in text
     for png in re.findall(r"\]\(([^)]+\.png)\)", text):
         assert (report.parent / png).read_bytes()[:4] == b"\x89PNG", png
     assert {"dataset.png", "modalities.png", "success.png", "confusion_fusion.png",
@@ -99,7 +101,7 @@ def test_dataset_cache_key(demo):
 
 def test_control_cli_on_the_demo_run(demo, tmp_path, capsys):
     config, _ = demo
-    (run,) = [str(p) for p in Path(config.out, "runs").glob("compact_c3d_fusion-*")]
+    (run,) = [str(p) for p in Path(config.out, "runs").glob("compact_experts_fusion-*")]
     assert main(["control", "--run", run, "--object", "yogurt_cup", "--start", "sliding",
                  "--controller", "paper", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out

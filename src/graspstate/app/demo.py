@@ -78,6 +78,12 @@ class DemoConfig(Config):
     reference_frame: bool = option(True, "visual and fusion windows start with the frame at the lift start "
                                    "(TrainConfig.reference_frame; beyond the paper: a slip is a pixel per window, "
                                    "the whole slip so far against that frame; docs/results/camera.md)")
+    fusion: str = option("experts", "the fusion variant: experts (the visual and tactile variants' log-probabilities "
+                         "added, models.experts; one network trained on both leans on the tactile stream that "
+                         "separates the training objects) or joint (one compact network on both)",
+                         choices=("experts", "joint"))
+    fusion_tactile_weight: float = option(0.5, "experts: the tactile expert's weight (0.5: the best validation F1 over "
+                                          "seeds 0-2, docs/results/camera.md)", min=0)
     start_offset: int | None = option(
         None, "visual frames skipped at the start of every case (default: up to the first frame of the lift)", min=0)
     augment: bool | dict[str, float] = option(
@@ -189,7 +195,10 @@ def simulate_cached(config: DemoConfig, objects: list[str], held: list[str]) -> 
 
 
 def train_variant(config: DemoConfig, data: Path, held: list[str], modality: str) -> dict[str, Any]:
-    """Train one modality variant into ``<out>/runs/<model>_<modality>`` and evaluate it on held-out objects."""
+    """Train one modality variant into ``<out>/runs/<model>_<modality>`` and evaluate it on held-out objects
+    (fusion with ``config.fusion == "experts"``: assembled from the visual and tactile variants)."""
+    if modality == "fusion" and config.fusion == "experts":
+        return compose_experts(config, data, held)
     tc = TrainConfig.from_dict({
         "model": config.model,
         "model_config": {**config.model_options, "width": config.model_width, "modality": modality},
@@ -210,6 +219,43 @@ def train_variant(config: DemoConfig, data: Path, held: list[str], modality: str
     evaluation = evaluate_run(run, split="test", progress=config.progress)
     return {"modality": modality, "run": str(run), "best_epoch": result.best_epoch, "best_val": result.best_val,
             "epochs_run": len(result.history), "train_seconds": seconds, "evaluation": evaluation}
+
+
+def compose_experts(config: DemoConfig, data: Path, held: list[str]) -> dict[str, Any]:
+    """The fusion variant as a product of the visual and tactile variants (trained first, or reused):
+    a run folder like any other (the visual run's config, split and statistics; ``best`` the
+    assembled ``compact_experts``), so evaluation, the closed loop and export treat it as one model."""
+    from graspstate.models.experts import CompactExperts
+    from graspstate.runs import CONFIG_FILE, SPLIT_FILE, STATS_FILE
+    from graspstate.training.checkpoints import save_best
+
+    if config.model != "compact_c3d":
+        raise ConfigError(f"DemoConfig.fusion: experts needs model compact_c3d, got {config.model!r} (or fusion: joint)")
+    parts = {m: train_variant(config, data, held, m) for m in ("visual", "tactile")}
+    runs = {m: Path(r["run"]) for m, r in parts.items()}
+    stats = {m: json.loads((runs[m] / STATS_FILE).read_text()) for m in runs}
+    splits = {m: json.loads((runs[m] / SPLIT_FILE).read_text()) for m in runs}
+    if stats["visual"] != stats["tactile"] or splits["visual"] != splits["tactile"]:
+        raise RuntimeError(f"{runs['visual']} and {runs['tactile']}: the experts were trained on other splits or "
+                           "statistics; they cannot be combined")
+    digest = hashlib.sha1(json.dumps([r.name for r in runs.values()] + [config.fusion_tactile_weight]).encode()).hexdigest()[:10]
+    run = Path(config.out) / "runs" / f"compact_experts_fusion-{digest}"
+    visual_cfg = TrainConfig.from_yaml(runs["visual"] / CONFIG_FILE)
+    fused_cfg = visual_cfg.replace(model="compact_experts", model_config={
+        **visual_cfg.model_config, "modality": "fusion", "tactile_weight": config.fusion_tactile_weight})
+    if not (run / CONFIG_FILE).is_file():  # assembled once; the config is written last, so a killed one is redone
+        run.mkdir(parents=True, exist_ok=True)
+        for name, text in ((SPLIT_FILE, (runs["visual"] / SPLIT_FILE).read_text()),
+                           (STATS_FILE, (runs["visual"] / STATS_FILE).read_text())):
+            atomic_write_text(run / name, text)
+        loaded = {m: load_run(runs[m]).model for m in runs}
+        save_best(run, CompactExperts.from_experts(loaded["visual"], loaded["tactile"], config.fusion_tactile_weight))
+        atomic_write_text(run / CONFIG_FILE, fused_cfg.to_yaml())
+    val = evaluate_run(run, split="val", progress=config.progress)["metrics"]
+    evaluation = evaluate_run(run, split="test", progress=config.progress)
+    return {"modality": "fusion", "run": str(run), "best_epoch": "experts", "best_val": val, "epochs_run": 0,
+            "train_seconds": 0.0, "evaluation": evaluation,
+            "experts": {m: str(r) for m, r in runs.items()}}
 
 
 def real_data_root(config: DemoConfig) -> Path | None:
@@ -262,7 +308,7 @@ def run_demo(config: DemoConfig = DemoConfig()) -> Path:
            f"controllers hold, {', '.join(config.controllers)}")
     batch = run_batch(chosen["run"], held, config.starts, config.controllers, out / "control",
                       config.experiment_config(), config.trial_config(), config.progress, load_run(chosen["run"]))
-    batch.update(model=f"{config.model} ({chosen['modality']})", model_reason=reason)
+    batch.update(model=f"{chosen['evaluation'].get('model', config.model)} ({chosen['modality']})", model_reason=reason)
     stages("write the report")
     report = write_report(out / "report", config=asdict(config), data=data, data_cached=cached, held_out=held,
                           variants=variants, batch=batch, elapsed_s=stages.elapsed)

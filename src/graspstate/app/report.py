@@ -130,6 +130,11 @@ def _model_section(variants: Sequence[dict], out: Path) -> list[str]:
                      f"{_pct(m['recall'])} | {_pct(m['f1'])} | {cost.get('params_m', float('nan')):.3f} | "
                      f"{cost.get('latency_ms', float('nan')):.2f} | {v['best_epoch']} | {v['train_seconds']:.0f} |")
     for v in variants:
+        if v.get("experts"):
+            lines += ["", f"The {v['modality']} variant is `compact_experts` (`models.experts`): the visual and the tactile "
+                      "variants' log-probabilities added, the tactile one weighted by `fusion_tactile_weight`; "
+                      "assembled from their trained weights, so it has no training of its own."]
+    for v in variants:
         real = v.get("real")
         if real:
             lines += ["", f"### Sim-to-real: the {v['modality']}-only model (trained on simulated data only) on real recordings", "",

@@ -8,6 +8,6 @@ from graspstate.models.base import GraspStateModel, ModelConfig
 from graspstate.models.registry import create_model, create_model_from_yaml, list_models
 
 # One file per family; importing it registers it (any import of graspstate.models.* runs this first).
-from graspstate.models import c3d_vtfn, cnn_lstm, compact, late_fusion  # noqa: E402, F401  isort: skip
+from graspstate.models import c3d_vtfn, cnn_lstm, compact, experts, late_fusion  # noqa: E402, F401  isort: skip
 
 __all__ = ["GraspStateModel", "ModelConfig", "create_model", "create_model_from_yaml", "list_models"]
