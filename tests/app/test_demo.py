@@ -35,7 +35,7 @@ def test_demo_writes_one_report_with_every_section(demo, capsys):
         assert re.search(rf"\| {model} \| {modality} \| \d+\.\d \|", text), f"no metrics row for {modality}"
     assert re.search(r"Assessor latency per camera tick .*: median of the trials' medians \d+\.\d\d ms", text)
     assert "| hold | excessive | 1 |" in text and "| paper-corrected | excessive | 1 |" in text
-    assert re.search(r"Model in the loop: \*\*compact_(c3d|experts) \((fusion|visual|tactile)\)\*\* \(best validation F1", text)
+    assert re.search(r"Model in the loop: \*\*compact_(c3d|experts) \((fusion|visual|tactile)\)\*\* \((prefer-tactile|best validation F1)", text)
     assert "assembled from their trained weights" in text
     for png in re.findall(r"\]\(([^)]+\.png)\)", text):
         assert (report.parent / png).read_bytes()[:4] == b"\x89PNG", png
@@ -144,3 +144,15 @@ def test_the_loop_runs_several_draws_per_preset_unless_told():
     assert DemoConfig(loop_draws=2, control={"draws": 5}).experiment_config().draws == 5  # control overrides win
     with pytest.raises(ValueError, match="loop_draws"):
         DemoConfig(loop_draws=0)
+
+
+def test_the_closed_loop_prefers_the_tactile_variant_unless_told_otherwise():
+    from graspstate.app.demo import closed_loop_variant
+
+    variants = [{"modality": m, "best_val": {"f1": f}} for m, f in (("fusion", 0.9), ("visual", 0.8), ("tactile", 0.7))]
+    assert closed_loop_variant(DemoConfig(), variants)[0]["modality"] == "tactile"
+    assert closed_loop_variant(DemoConfig(closed_loop_model="best-val"), variants)[0]["modality"] == "fusion"
+    assert closed_loop_variant(DemoConfig(closed_loop_model="visual"), variants)[0]["modality"] == "visual"
+    without = DemoConfig(modalities=("fusion", "visual"))  # no tactile variant: the best validation F1
+    chosen, why = closed_loop_variant(without, variants[:2])
+    assert chosen["modality"] == "fusion" and why.startswith("best validation F1")

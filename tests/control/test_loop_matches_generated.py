@@ -69,3 +69,43 @@ def test_closed_loop_session_gives_the_model_the_generated_cases_windows(tmp_pat
         assert torch.equal(visual[0], v_ref), f"visual window at recorded frame {start} differs from the loader's"
         assert torch.equal(tactile[0], t_ref), f"tactile window at recorded frame {start} differs from the loader's"
         assert label == 2
+
+
+class _OneChange:
+    """A controller that tightens the grip once, at its 12th tick, and holds otherwise."""
+
+    name = "one-change"
+
+    def __init__(self):
+        self.ticks = 0
+
+    def reset(self, width_mm, force_n):
+        from graspstate.control.policies import GripperCommand
+
+        self.first = GripperCommand(width_mm, force_n)
+        self.later = GripperCommand(width_mm - 2.0, force_n + 2.0)
+        return self.first
+
+    def step(self, state):
+        self.ticks += 1
+        return self.first if self.ticks < 12 else self.later
+
+
+def test_a_new_grip_during_the_lift_retakes_the_reference_frame(monkeypatch):
+    """After a grip change in the lift, the reference frame is the next camera frame: the slip
+    since that grip, not since the lift start (a corrected slip would read as sliding for good)."""
+    spec = load_catalogue().get("yogurt_cup")
+    trial = TrialConfig(lift_mm=3.0, hold_s=0.05)
+    model = Capture(create_model("compact_c3d", image_size=16, width=4, reference_frame=True).eval())
+    assessor = GraspStateAssessor(model, None, WindowSpec(length=5, reference=True), AssessorConfig(time_units_per_second=1000.0))
+    calls = []
+    original = assessor.set_reference_time
+    monkeypatch.setattr(assessor, "set_reference_time", lambda t: (calls.append(t), original(t)))
+    controller = _OneChange()
+    config = ExperimentConfig(seed=3, camera_size=16, adjust_before_lift=True)
+    trace = run_closed_loop(spec, assessor, controller, "sliding", config, trial)
+    lift_ms = trial.time_base_ms + 1000.0 * trial.lift_start_s
+    assert calls[0] == lift_ms and len(calls) == 2  # the lift start, then once after the grip change
+    change = trace.command_width_mm.index(trace.command_width_mm[-1])
+    assert calls[1] == pytest.approx(trial.time_base_ms + 1000.0 * trace.time_s[change] + 500.0 / trial.camera_hz)
+    assert assessor._reference[0] > calls[1]  # the frame after the change leads the windows now

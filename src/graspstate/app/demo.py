@@ -96,7 +96,10 @@ class DemoConfig(Config):
                                    "scored on, per object (default: ../shared/data/gsa-tactile-raw-3obj "
                                    "beside the repository when present; '': none)")
     # closed loop
-    closed_loop_model: str = option("best-val", "modality in the closed loop, or best-val: the best validation F1")
+    closed_loop_model: str = option("prefer-tactile", "modality in the closed loop; best-val: the best validation "
+                                    "F1; prefer-tactile: the tactile variant when trained (else best-val). With a "
+                                    "reference frame the camera models measure the slip since the lift start or the "
+                                    "last grip change: good windows, a poor feedback signal (docs/control.md)")
     controllers: tuple[str, ...] = option(DEFAULT_CONTROLLERS, "controllers run against 'hold'",
                                           choices=tuple(list_controllers()))
     starts: tuple[str, ...] = option(STARTS, "closed-loop starting presets", choices=STARTS)
@@ -113,9 +116,9 @@ class DemoConfig(Config):
         for name in ("modalities", "starts", "controllers"):
             if not getattr(self, name):
                 raise ConfigError(f"DemoConfig.{name}: empty; expected at least one")
-        if self.closed_loop_model != "best-val" and self.closed_loop_model not in self.modalities:
-            raise ConfigError(f"DemoConfig.closed_loop_model must be 'best-val' or one of the trained modalities "
-                              f"{list(self.modalities)}, got {self.closed_loop_model!r}")
+        if self.closed_loop_model not in ("best-val", "prefer-tactile") and self.closed_loop_model not in self.modalities:
+            raise ConfigError(f"DemoConfig.closed_loop_model must be 'best-val', 'prefer-tactile' or one of the trained "
+                              f"modalities {list(self.modalities)}, got {self.closed_loop_model!r}")
         if {"width", "modality"} & set(self.model_options):
             raise ConfigError("DemoConfig.model_options: expected a mapping of model options other than width and "
                               f"modality (set model_width / modalities), got {self.model_options!r}")
@@ -273,7 +276,11 @@ def real_data_root(config: DemoConfig) -> Path | None:
 
 def closed_loop_variant(config: DemoConfig, variants: list[dict]) -> tuple[dict, str]:
     """The variant that drives the closed loop, and why: named, or the best validation F1 (never test)."""
-    if config.closed_loop_model != "best-val":
+    tactile = next((v for v in variants if v["modality"] == "tactile"), None)
+    if config.closed_loop_model == "prefer-tactile" and tactile is not None:
+        return tactile, ("prefer-tactile: the tactile variant (the camera variants' reference frame measures the slip "
+                         "since the lift start or the last grip change, a poor feedback signal; docs/control.md)")
+    if config.closed_loop_model not in ("best-val", "prefer-tactile"):
         return next(v for v in variants if v["modality"] == config.closed_loop_model), "chosen in the config"
     best = max(variants, key=lambda v: v["best_val"].get("f1", -1.0))
     scores = ", ".join(f"{v['modality']} {100 * v['best_val'].get('f1', float('nan')):.1f} %" for v in variants)
