@@ -156,3 +156,16 @@ def test_the_closed_loop_prefers_the_tactile_variant_unless_told_otherwise():
     without = DemoConfig(modalities=("fusion", "visual"))  # no tactile variant: the best validation F1
     chosen, why = closed_loop_variant(without, variants[:2])
     assert chosen["modality"] == "fusion" and why.startswith("best validation F1")
+
+
+def test_joint_fusion_trains_one_network_and_experts_need_the_compact_model(tmp_path):
+    from graspstate.app.demo import compose_experts, train_variant
+    from graspstate.app.demo import choose_objects, simulate_cached
+
+    config = DemoConfig(out=str(tmp_path), **{**TINY, "fusion": "joint", "modalities": ("fusion",)})
+    objects, held = choose_objects(config)
+    data, _ = simulate_cached(config, objects, held)
+    joint = train_variant(config, data, held, "fusion")
+    assert Path(joint["run"]).name.startswith("compact_c3d_fusion-") and joint["epochs_run"] >= 1
+    with pytest.raises(ValueError, match="experts needs model compact_c3d"):
+        compose_experts(DemoConfig(out=str(tmp_path), **{**TINY, "model": "cnn_lstm"}), data, held)
