@@ -32,7 +32,9 @@ def run_ablation(base: DemoConfig, seeds: Sequence[int], out: Path | str) -> dic
                       modalities=MODALITIES)
         objects, held = choose_objects(cfg)
         data, _ = simulate_cached(cfg, objects, held)
-        per_seed[int(seed)] = {m: train_variant(cfg, data, held, m)["evaluation"]["metrics"]["f1"] for m in MODALITIES}
+        trained: dict = {}
+        per_seed[int(seed)] = {m: train_variant(cfg, data, held, m, trained)["evaluation"]["metrics"]["f1"]
+                               for m in MODALITIES}
         print(f"      seed {seed}: " + ", ".join(f"{m} {100 * f:.1f}" for m, f in per_seed[int(seed)].items()), flush=True)
     result = {"seeds": list(per_seed), "f1": {str(s): v for s, v in per_seed.items()},
               "summary": summarise(per_seed), "config": {"trial": base.trial, "image_size": base.image_size}}

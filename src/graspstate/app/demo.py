@@ -197,11 +197,20 @@ def simulate_cached(config: DemoConfig, objects: list[str], held: list[str]) -> 
     return root, False
 
 
-def train_variant(config: DemoConfig, data: Path, held: list[str], modality: str) -> dict[str, Any]:
+def train_variant(config: DemoConfig, data: Path, held: list[str], modality: str,
+                  trained: dict[str, dict] | None = None) -> dict[str, Any]:
     """Train one modality variant into ``<out>/runs/<model>_<modality>`` and evaluate it on held-out objects
-    (fusion with ``config.fusion == "experts"``: assembled from the visual and tactile variants)."""
-    if modality == "fusion" and config.fusion == "experts":
-        return compose_experts(config, data, held)
+    (fusion with ``config.fusion == "experts"``: assembled from the visual and tactile variants).
+    ``trained``: the variants already done in this job, by modality (filled here), so each is
+    trained and evaluated once."""
+    trained = {} if trained is None else trained
+    if modality not in trained:
+        trained[modality] = (compose_experts(config, data, held, trained) if modality == "fusion" and config.fusion == "experts"
+                             else _train_one(config, data, held, modality))
+    return trained[modality]
+
+
+def _train_one(config: DemoConfig, data: Path, held: list[str], modality: str) -> dict[str, Any]:
     tc = TrainConfig.from_dict({
         "model": config.model,
         "model_config": {**config.model_options, "width": config.model_width, "modality": modality},
@@ -224,7 +233,8 @@ def train_variant(config: DemoConfig, data: Path, held: list[str], modality: str
             "epochs_run": len(result.history), "train_seconds": seconds, "evaluation": evaluation}
 
 
-def compose_experts(config: DemoConfig, data: Path, held: list[str]) -> dict[str, Any]:
+def compose_experts(config: DemoConfig, data: Path, held: list[str],
+                    trained: dict[str, dict] | None = None) -> dict[str, Any]:
     """The fusion variant as a product of the visual and tactile variants (trained first, or reused):
     a run folder like any other (the visual run's config, split and statistics; ``best`` the
     assembled ``compact_experts``), so evaluation, the closed loop and export treat it as one model."""
@@ -234,11 +244,10 @@ def compose_experts(config: DemoConfig, data: Path, held: list[str]) -> dict[str
 
     if config.model != "compact_c3d":
         raise ConfigError(f"DemoConfig.fusion: experts needs model compact_c3d, got {config.model!r} (or fusion: joint)")
-    parts = {m: train_variant(config, data, held, m) for m in ("visual", "tactile")}
-    runs = {m: Path(r["run"]) for m, r in parts.items()}
-    stats = {m: json.loads((runs[m] / STATS_FILE).read_text()) for m in runs}
-    splits = {m: json.loads((runs[m] / SPLIT_FILE).read_text()) for m in runs}
-    if stats["visual"] != stats["tactile"] or splits["visual"] != splits["tactile"]:
+    trained = {} if trained is None else trained
+    runs = {m: Path(train_variant(config, data, held, m, trained)["run"]) for m in ("visual", "tactile")}
+    texts = {name: {m: (runs[m] / name).read_text() for m in runs} for name in (STATS_FILE, SPLIT_FILE)}
+    if any(json.loads(t["visual"]) != json.loads(t["tactile"]) for t in texts.values()):
         raise RuntimeError(f"{runs['visual']} and {runs['tactile']}: the experts were trained on other splits or "
                            "statistics; they cannot be combined")
     digest = hashlib.sha1(json.dumps([r.name for r in runs.values()] + [config.fusion_tactile_weight]).encode()).hexdigest()[:10]
@@ -248,9 +257,8 @@ def compose_experts(config: DemoConfig, data: Path, held: list[str]) -> dict[str
         **visual_cfg.model_config, "modality": "fusion", "tactile_weight": config.fusion_tactile_weight})
     if not (run / CONFIG_FILE).is_file():  # assembled once; the config is written last, so a killed one is redone
         run.mkdir(parents=True, exist_ok=True)
-        for name, text in ((SPLIT_FILE, (runs["visual"] / SPLIT_FILE).read_text()),
-                           (STATS_FILE, (runs["visual"] / STATS_FILE).read_text())):
-            atomic_write_text(run / name, text)
+        for name, text in texts.items():
+            atomic_write_text(run / name, text["visual"])
         loaded = {m: load_run(runs[m]).model for m in runs}
         save_best(run, CompactExperts.from_experts(loaded["visual"], loaded["tactile"], config.fusion_tactile_weight))
         atomic_write_text(run / CONFIG_FILE, fused_cfg.to_yaml())
@@ -298,10 +306,10 @@ def run_demo(config: DemoConfig = DemoConfig()) -> Path:
     data, cached = simulate_cached(config, objects, held)
     print(f"      dataset {data} ({'reused from cache' if cached else 'generated'})", flush=True)
     stages(f"train {config.model} ({', '.join(config.modalities)}) and evaluate on the held-out objects")
-    variants = []
+    variants, trained = [], {}
     for modality in config.modalities:
         print(f"      {modality}: training", flush=True)
-        variants.append(train_variant(config, data, held, modality))
+        variants.append(train_variant(config, data, held, modality, trained))
         m = variants[-1]["evaluation"]["metrics"]
         print(f"      {modality}: held-out F1 {100 * m['f1']:.1f} %, accuracy {100 * m['accuracy']:.1f} %", flush=True)
     real = real_data_root(config)

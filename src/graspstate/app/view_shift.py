@@ -54,7 +54,8 @@ def run_view_shift(base: DemoConfig, out: Path | str, modalities: Sequence[str] 
     for name, jitter in regimes.items():
         cfg = _regime_config(base, out, name, jitter, modalities)
         data, _ = simulate_cached(cfg, objects, held)
-        runs[name] = {m: train_variant(cfg, data, held, m)["run"] for m in modalities}
+        trained: dict = {}
+        runs[name] = {m: train_variant(cfg, data, held, m, trained)["run"] for m in modalities}
         print(f"      trained {name}: {', '.join(modalities)}", flush=True)
     scores: dict[str, dict[str, dict[str, float]]] = {r: {m: {} for m in modalities} for r in regimes}
     for view, shift in views.items():

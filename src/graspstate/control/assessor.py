@@ -337,6 +337,11 @@ class GraspStateAssessor:
         if self._reference is not None and self._reference_at is not None and self._reference[0] < self._reference_at:
             self._reference = None
 
+    def retake_reference_after(self, t: float) -> None:
+        """A new grip at camera time ``t``: the next frame becomes the reference frame, so windows show the
+        slip since that grip, not since the lift start (a corrected slip would read as sliding for good)."""
+        self.set_reference_time(t + 0.5 * self.config.visual_period)
+
     def reset(self) -> None:
         """Forget all buffered frames, the reference frame and clock offsets (a new trial); counters are kept."""
         self._reference, self._reference_at = None, None

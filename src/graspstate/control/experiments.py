@@ -227,9 +227,7 @@ def run_closed_loop(spec, assessor: GraspStateAssessor, controller: Controller, 
             previous, command = command, controller.step(state if acting else None)
             session.command(command.width_mm, command.force_n)
             if acting and command != previous:
-                # a reference frame shows the slip since the lift start; after a new grip it must show
-                # the slip since that grip (the next frame), or a corrected slip reads as sliding for good
-                assessor.set_reference_time(tick.time_ms + 0.5 * 1000.0 / trial_config.camera_hz)
+                assessor.retake_reference_after(tick.time_ms)
             trace.tick_ms.append((time.perf_counter() - started) * 1000.0)
             s = tick.state
             trace.time_s.append((tick.time_ms - session.config.time_base_ms) / 1000.0)

@@ -131,8 +131,7 @@ def run_trial(rig: Rig, assessor: GraspStateAssessor | None, controller: Control
             acting = lifted and n >= lift_tick
             previous, command = command, controller.step(state if acting else None)
             if assessor is not None and acting and command != previous:
-                # as control.experiments.run_closed_loop: after a new grip, the reference frame is the next frame
-                assessor.set_reference_time((stamp + 0.5 / proto.camera_hz) * 1000.0)
+                assessor.retake_reference_after(stamp * 1000.0)
             if not gripped and n >= close_tick:
                 if not rig.gripper.grip(command, wait_s=cfg.rg2.busy_timeout_s):
                     raise RigError(f"{rig.gripper.address}: busy for {cfg.rg2.busy_timeout_s} s, the grip was not accepted")
