@@ -69,7 +69,7 @@ def test_force_quantisation_of_the_old_rg2():
 
 
 def test_adaptive_hysteresis_waits_for_confirmation():
-    c = create_controller("adaptive", confirm_ticks=2)
+    c = create_controller("adaptive", confirm_ticks=2, settle_ticks=0)
     c.reset(60, 10)
     assert c.step(SLIDING) == GripperCommand(60, 10)  # first sighting: no action
     assert c.step(SLIDING) == GripperCommand(58, 12)  # confirmed
@@ -80,7 +80,8 @@ def test_adaptive_hysteresis_waits_for_confirmation():
 
 
 def test_adaptive_steps_shrink_when_the_state_flips():
-    c = create_controller("adaptive", confirm_ticks=1, width_step_mm=2, force_step_n=2, shrink=0.5)
+    c = create_controller("adaptive", confirm_ticks=1, width_step_mm=2, force_step_n=2, shrink=0.5,
+                          settle_ticks=0)
     c.reset(60, 10)
     assert c.step(SLIDING) == GripperCommand(58, 12)
     assert c.step(EXCESSIVE) == GripperCommand(59, 11)  # flip: steps halve to 1
@@ -90,6 +91,27 @@ def test_adaptive_steps_shrink_when_the_state_flips():
     assert c.width_step_mm == AdaptiveConfig().min_width_step_mm  # floors hold
     c.reset(60, 10)  # a new trial restores the full step
     assert c.width_step_mm == 2.0
+
+
+def test_adaptive_settles_after_each_step():
+    """After a release it holds settle_ticks ticks, assessed or not, then needs a fresh confirmation;
+    a tightening step is not held."""
+    c = create_controller("adaptive", confirm_ticks=2, settle_ticks=3)
+    c.reset(60, 10)
+    c.step(EXCESSIVE)
+    assert c.step(EXCESSIVE) == GripperCommand(62, 8)  # confirmed: one step
+    held = [c.step(s) for s in (EXCESSIVE, None, EXCESSIVE)]  # the stale window's verdicts are ignored
+    assert held == [GripperCommand(62, 8)] * 3
+    assert c.step(EXCESSIVE) == GripperCommand(62, 8)  # a fresh run starts after the settling
+    assert c.step(EXCESSIVE) == GripperCommand(64, 6)
+    with pytest.raises(ValueError, match="grasp state must be"):
+        c.step(5)  # checked while settling too
+    c.reset(60, 10)  # a new trial does not inherit the settling
+    c.step(SLIDING)
+    assert c.step(SLIDING) == GripperCommand(58, 12)
+    assert c.step(SLIDING) == GripperCommand(56, 14)  # tightening: no settling
+    with pytest.raises(ValueError, match="settle_ticks"):
+        AdaptiveConfig(settle_ticks=-1)
 
 
 def test_bad_inputs_raise_clear_errors():

@@ -112,6 +112,9 @@ def test_resume_with_other_settings_is_refused(generated, tmp_path, capsys):
     assert code == 2 and "different seed (0 there, 7 now)" in capsys.readouterr().err
     with pytest.raises(ValueError, match="different image_size"):
         simulate(root, ["cake_box"], GenerateOptions(trials_per_object=3, image_size=24, progress=False))
+    with pytest.raises(ValueError, match="planned with near_limit_share 0.0, not 0.5"):
+        simulate(root, ["cake_box"], GenerateOptions(trials_per_object=3, image_size=16, progress=False,
+                                                     near_limit_share=0.5))
 
 
 def test_unknown_held_out_object_fails_before_any_work(tmp_path):
@@ -146,6 +149,25 @@ def test_presets_aim_at_each_label_and_are_distinct(catalogue):
     assert {p.force_n for p in close if p.target_label == 1 and p.mechanism == "force"} == {11}
     with pytest.raises(ValueError, match="no room|do not"):
         plan_object(spec, _calibration(20.0, 12.0), 3, seed=1)
+
+
+def test_near_limit_excessive_trials_stop_just_past_the_damage_limit(catalogue):
+    spec = catalogue.get("cake_box")
+    cal = _calibration(6.5, 13.0)
+    plans = plan_object(spec, cal, 30, seed=1)
+    assert plan_object(spec, cal, 30, seed=1, near_limit_share=0.0) == plans  # the default changes nothing
+    near = plan_object(spec, cal, 30, seed=1, near_limit_share=1.0)
+    assert [p for p in near if p.target_label != EXCESSIVE] == [p for p in plans if p.target_label != EXCESSIVE]
+    excessive = [p for p in near if p.target_label == EXCESSIVE]
+    assert excessive and all(p.mechanism == "width" for p in excessive)
+    for p in excessive:  # a width target 1.1-1.7 damage limits in (plus the finger servo's give), a high force
+        assert spec.width_mm - 2.5 * spec.damage_limit_mm < p.width_mm < spec.width_mm - 1.1 * spec.damage_limit_mm
+        assert p.force_n >= min(1.5 * cal.damage_force_n, 40) - 0.5
+    half = plan_object(spec, cal, 300, seed=1, near_limit_share=0.5)
+    share = np.mean([p.mechanism == "width" for p in half if p.target_label == EXCESSIVE])
+    assert 0.35 < share < 0.65
+    with pytest.raises(ValueError, match="near_limit_share"):
+        GenerateOptions(near_limit_share=1.5)
 
 
 def test_options_are_validated():

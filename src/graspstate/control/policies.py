@@ -116,7 +116,12 @@ class AdaptiveConfig(Config):
     excessive multiplies them by ``shrink`` (never below the ``min_*`` floors): the grasp is then
     bracketed, so smaller steps converge instead of oscillating. ``confirm_ticks``: a state must be
     assessed on that many consecutive ticks before the controller acts (hysteresis against single
-    misclassified windows). Excessive opens the gripper and lowers force (the corrected rule).
+    misclassified windows). ``settle_ticks``: after each release step (excessive: open and lower
+    force) the controller holds for that many camera ticks, assessed or not: the window still holds
+    frames from before the step, so releasing again on it overshoots into a slip that drops the
+    object, which no later step undoes. A tightening step is not held: a slipping object must be
+    caught at once, and an overshoot into squeeze is undone by the next release (docs/control.md
+    has the measurements). Excessive opens the gripper and lowers force (the corrected rule).
     """
 
     width_step_mm: float = option(2.0, "initial width step (mm)", gt=0)
@@ -125,6 +130,8 @@ class AdaptiveConfig(Config):
     min_width_step_mm: float = option(0.25, "smallest width step (mm)", gt=0)
     min_force_step_n: float = option(0.5, "smallest force step (N)", gt=0)
     confirm_ticks: int = option(2, "consecutive ticks a state must be assessed before acting", min=1)
+    settle_ticks: int = option(3, "camera ticks held after each release step, while the window catches up with it",
+                               min=0)
 
 
 class AdaptiveController(Controller):
@@ -139,10 +146,24 @@ class AdaptiveController(Controller):
         self._run_state: int | None = None
         self._run_length = 0
         self._last_acted: int | None = None
+        self._settling = 0
 
     def reset(self, width_mm: float, force_n: float) -> GripperCommand:
         self._scale, self._run_state, self._run_length, self._last_acted = 1.0, None, 0, None
+        self._settling = 0
         return super().reset(width_mm, force_n)
+
+    def step(self, state: int | None) -> GripperCommand:
+        if self._settling > 0:  # the window still shows the grasp before the last release
+            _check_state(state)
+            self._settling -= 1
+            self._run_state, self._run_length = None, 0
+            return self.command
+        before = self.command
+        after = super().step(state)
+        if after != before and self._last_acted == EXCESSIVE:
+            self._settling = self.config.settle_ticks
+        return after
 
     @property
     def width_step_mm(self) -> float:

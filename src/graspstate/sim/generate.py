@@ -10,7 +10,11 @@ neither force nor width alone gives the label away:
 * force-limited (fingers commanded well inside the object): force below the slip force -> sliding,
   between the two -> appropriate, above the damage force -> excessive;
 * width-limited (target width stops the fingers first): width just inside the object -> a weak grip
-  (sliding) even at high force, or a squeeze short of the damage limit (appropriate) at high force.
+  (sliding) even at high force, a squeeze short of the damage limit (appropriate) at high force, or
+  (``GenerateOptions.near_limit_share`` of the excessive trials) a squeeze just past it, 1.1-1.7
+  damage limits: the crushes a gripper commanded to a width inside the object makes, and the states
+  a controller relaxing a crushing grip passes through, which force-limited crushes (far past the
+  limit) leave out.
 
 The label written is always the one the physics produced. Trial seeds and presets are a pure
 function of (seed, object, trial index), so an interrupted run resumes by skipping the planned
@@ -51,6 +55,7 @@ from graspstate.sim.trial import TrialConfig, TrialOutcome, run_trial
 CALIBRATION_FORCES = (3.0, 4.5, 6.0, 7.5, 9.0, 11.0, 14.0, 18.0, 25.0, 40.0)
 FINGER_KP_N_PER_MM = FINGER_KP / 1000.0
 WIDTH_LIMITED_SHARE = 0.15  # planned appropriate grips that the width, not the force, stops
+NEAR_LIMIT_SQUEEZE = (1.1, 1.7)  # width-limited excessive trials: squeeze in damage limits
 MANIFEST_CSV, CALIBRATION_JSON, LOCK_FILE = "manifest.csv", "calibration.json", ".simulate.lock"
 OUTCOME_EXTRA = "trial_outcome"  # per-case .npy: label, max slip, peak/final deformation, limit, lift, seed
 OUTCOME_FIELDS = ("label", "max_slip_mm", "peak_deformation_mm", "final_deformation_mm",
@@ -130,8 +135,10 @@ def _between(rng: np.random.Generator, lo: float, hi: float) -> float:
     return float(rng.uniform(lo, hi)) if hi > lo else float(lo)
 
 
-def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int) -> list[PlannedTrial]:
-    """Presets for ``n_trials`` trials aiming at sliding / appropriate / excessive in turn."""
+def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int,
+                near_limit_share: float = 0.0) -> list[PlannedTrial]:
+    """Presets for ``n_trials`` trials aiming at sliding / appropriate / excessive in turn;
+    ``near_limit_share`` of the excessive ones width-limited just past the damage limit."""
     w0 = spec.width_mm
     f_slip, f_dmg = cal.slip_force_n, cal.damage_force_n
     lo_f, hi_f = MIN_FORCE_N, MAX_FORCE_N
@@ -152,6 +159,7 @@ def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int) ->
     lo_d = cal.squeeze_at(hold_force) + 0.5
     hi_d = min(0.85 * spec.damage_limit_mm, max(lo_d + 0.5, cal.squeeze_at(1.6 * hold_force)))
     width_mechanism = {SLIDING: True, APPROPRIATE: lo_d < hi_d and hold_force < hi_f, EXCESSIVE: False}
+    near_lo, near_hi = (k * spec.damage_limit_mm for k in NEAR_LIMIT_SQUEEZE)
     # force-limited appropriate grasps keep a margin from both thresholds, or sit midway when the
     # thresholds are too close for margins; near the least force that holds, as every real
     # appropriate recording is (the RG2's 3-6 N, ~1-2x the least holding force; 20-40 N crushes),
@@ -167,6 +175,9 @@ def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int) ->
         for _attempt in range(200):
             # a few width-limited appropriate grips (every real one is force-limited at 3-6 N)
             mech = "width" if rng.random() < WIDTH_LIMITED_SHARE and width_mechanism[target] else "force"
+            if target == EXCESSIVE and near_limit_share > 0:
+                # its own draw, so a zero share leaves every other trial's preset as it was
+                mech = "width" if rng.random() < near_limit_share else "force"
             if target == SLIDING and not force_sliding:
                 mech = "width"
             if target == SLIDING and mech == "force":
@@ -177,6 +188,8 @@ def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int) ->
                 force = _between(rng, *appropriate_forces)
             elif target == APPROPRIATE:  # high force, but the width stops the squeeze short of damage
                 force = _between(rng, min(1.2 * f_dmg, hi_f), hi_f)
+            elif mech == "width":  # excessive, but the width stops the squeeze just past the limit
+                force = _between(rng, min(1.5 * f_dmg, hi_f), hi_f)
             else:
                 force = _between(rng, min(1.12 * f_dmg + 0.5, hi_f), hi_f)
             force = int(np.clip(round(force), lo_f, hi_f))
@@ -186,7 +199,7 @@ def plan_object(spec: ObjectSpec, cal: Calibration, n_trials: int, seed: int) ->
             elif target == SLIDING:
                 width = w0 - _between(rng, -1.5, max(0.0, min(1.0, 0.5 * carry_squeeze)))
             else:
-                squeeze = _between(rng, lo_d, hi_d)
+                squeeze = _between(rng, near_lo, near_hi) if target == EXCESSIVE else _between(rng, lo_d, hi_d)
                 # the finger servos are springs in series with the object: each finger stops short of
                 # its target by force / kp, so aim deeper by 2 k squeeze / kp
                 width = w0 - squeeze * (1.0 + 2.0 * cal.stiffness_n_per_mm / FINGER_KP_N_PER_MM)
@@ -225,6 +238,9 @@ class GenerateOptions(Config):
     progress: bool = option(True, "progress bars", cli=False)
     executor: str = option("local", "local: this machine's processes; ray: a Ray cluster's workers", choices=EXECUTORS)
     address: str | None = option(None, "the Ray cluster's address (default: a local one with workers CPUs)")
+    near_limit_share: float = option(
+        0.0, "share of the excessive trials that a width target stops just past the damage limit (1.1-1.7 limits) "
+             "instead of a force limit far past it", min=0, max=1)
 
     def validate(self) -> None:
         if self.address is not None and self.executor != "ray":
@@ -339,8 +355,11 @@ def _calibration_job_indexed(item: tuple[int, tuple]) -> tuple[int, TrialOutcome
 def run_settings(options: GenerateOptions, config: TrialConfig, specs: list[ObjectSpec] = ()) -> dict:
     """What must stay the same for a resumed run to add to an existing dataset; ``objects`` maps
     each object to a hash of its catalogue entry (a changed ``--catalogue`` changes it)."""
-    return {"seed": options.seed, "image_size": options.image_size, "trial_config": asdict(config),
+    settings = {"seed": options.seed, "image_size": options.image_size, "trial_config": asdict(config),
             "objects": {s.name: object_hash(asdict(s)) for s in specs}}
+    if options.near_limit_share:  # absent when 0: datasets made before the option resume as before
+        settings["near_limit_share"] = options.near_limit_share
+    return settings
 
 
 def check_writable_dataset(root: Path) -> dict | None:
@@ -363,6 +382,10 @@ def check_resumable(root: Path, settings: dict, doc: dict | None = None) -> None
     if doc is None:
         return
     previous = doc["settings"]
+    share, before = settings.get("near_limit_share", 0.0), previous.get("near_limit_share", 0.0)
+    if share != before:
+        raise UserError(path, f"this dataset was planned with near_limit_share {before!r}, not {share!r}; "
+                              "resume with the same settings or use a new --out")
     for name, digest in settings.get("objects", {}).items():
         old = previous.get("objects", {}).get(name)
         if old is not None and old != digest:
@@ -442,7 +465,8 @@ def _simulate_locked(root: Path, specs: list[ObjectSpec], split: dict, options: 
         settings["objects"] = {**doc["settings"].get("objects", {}), **settings["objects"]}
     kept = [r for r in (doc or {}).get("trials", []) if r.get("object") not in {s.name for s in specs}]
     cals = calibrate_objects(root, specs, options, config)
-    plans = [p for s in specs for p in plan_object(s, cals[s.name], options.trials_per_object, options.seed)]
+    plans = [p for s in specs for p in plan_object(s, cals[s.name], options.trials_per_object, options.seed,
+                                         options.near_limit_share)]
     by_name = {s.name: s for s in specs}
     rows, todo = list(kept), []
     for p in plans:
