@@ -37,6 +37,17 @@ def test_demo_writes_one_report_with_every_section(demo, capsys):
     assert "| hold | excessive | 1 |" in text and "| paper-corrected | excessive | 1 |" in text
     assert re.search(r"Model in the loop: \*\*compact_(c3d|experts) \((fusion|visual|tactile)\)\*\* \((prefer-tactile|best validation F1)", text)
     assert "assembled from their trained weights" in text
+    # the experts' tactile weight was chosen on the validation split, as its record says
+    import json
+    from graspstate.app.demo import FUSION_WEIGHTS
+    from graspstate.training.config import TrainConfig
+    (fused,) = Path(config.out, "runs").glob("compact_experts_fusion-*")
+    choice = json.loads((fused / "tactile_weight.json").read_text())
+    scores = {float(w): f for w, f in choice["val_f1"].items()}
+    assert choice["split"] == "val" and sorted(scores) == sorted(FUSION_WEIGHTS)
+    assert choice["tactile_weight"] == max(scores, key=lambda w: (scores[w], -w))
+    assert TrainConfig.from_yaml(fused / "config.yaml").model_config["tactile_weight"] == choice["tactile_weight"]
+    assert f"weighted by {choice['tactile_weight']} (chosen on the validation split)" in text
     for png in re.findall(r"\]\(([^)]+\.png)\)", text):
         assert (report.parent / png).read_bytes()[:4] == b"\x89PNG", png
     assert {"dataset.png", "modalities.png", "success.png", "confusion_fusion.png",
@@ -122,6 +133,9 @@ def test_demo_config_validation_and_yaml(tmp_path):
     path.write_text(yaml.safe_dump({"epoch": 2}))
     with pytest.raises(ValueError, match=r"unknown key\(s\) \['epoch'\] of DemoConfig"):
         DemoConfig.from_yaml(path)
+    with pytest.raises(ValueError, match="needs val_objects >= 1"):
+        DemoConfig(val_objects=0)
+    assert DemoConfig(val_objects=0, fusion_tactile_weight=0.5).fusion_tactile_weight == 0.5
     with pytest.raises(ValueError, match="modalities"):
         DemoConfig(modalities=("visual", "smell"))
     with pytest.raises(ValueError, match="closed_loop_model"):

@@ -42,3 +42,23 @@ def test_experts_refuse_mismatched_or_wrong_models():
         create_model("compact_experts", tactile_weight=-1.0)
     with pytest.raises(ValueError, match="modality"):
         create_model("compact_experts", modality="visual")
+
+
+def test_the_tactile_weight_is_the_best_on_the_given_split():
+    from graspstate.app.demo import choose_tactile_weight
+    from graspstate.training.metrics import compute_metrics
+
+    visual, tactile = _pair()
+    fused = CompactExperts.from_experts(visual, tactile)
+    v, t = fused.example_inputs(24)
+    labels = torch.arange(24) % 3
+    dataset = [(v[i], t[i], labels[i]) for i in range(24)]
+    weights = (0.25, 1.0, 4.0)
+    best, scores = choose_tactile_weight(fused, dataset, weights, batch_size=5)
+    with torch.no_grad():
+        lv, lt = torch.log_softmax(visual(v, None), 1), torch.log_softmax(tactile(None, t), 1)
+    expected = {w: compute_metrics(labels.numpy(), (lv + w * lt).argmax(1).numpy()).f1 for w in weights}
+    assert scores == pytest.approx(expected)
+    assert best == max(weights, key=lambda w: (expected[w], -w))
+    with pytest.raises(ValueError, match="validation split is empty"):
+        choose_tactile_weight(fused, [])

@@ -38,6 +38,7 @@ from graspstate.sim.objects import load_catalogue
 from graspstate.sim.trial import TrialConfig
 from graspstate.training.api import train
 from graspstate.training.config import TrainConfig
+from graspstate.training.data_setup import build_run_data
 from graspstate.training.evaluate import evaluate_run
 # TrialConfig settings of the demo's simulated trials (``DemoConfig.trial`` overrides them): random
 # checker colours on every trial and +-10 % depth/height, so the visual model cannot tell the
@@ -45,6 +46,9 @@ from graspstate.training.evaluate import evaluate_run
 # these defaults", has the measurements).
 DEMO_TRIAL = {"random_colours": 1.0, "size_jitter": 0.1}
 DATA_STAMP = "demo_data.json"
+# the experts' tactile weights tried on the validation split (DemoConfig.fusion_tactile_weight null);
+# 0 is left out: the fusion variant always uses both streams
+FUSION_WEIGHTS = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0)
 
 
 @dataclass(frozen=True)
@@ -70,8 +74,8 @@ class DemoConfig(Config):
     model_options: dict[str, Any] = option(default_factory=lambda: {"modality_dropout": 0.4},
                                            help="further model options (the runs' model_config)")
     modalities: tuple[str, ...] = option(MODALITIES, "modality variants trained", choices=MODALITIES)
-    epochs: int = option(6, "training epochs per variant", min=1)
-    patience: int = option(3, "early-stopping patience (epochs)", min=0)
+    epochs: int = option(12, "training epochs per variant (the visual variant's validation F1 still rose at 6)", min=1)
+    patience: int = option(4, "early-stopping patience (epochs)", min=0)
     batch_size: int = option(32, "windows per batch", min=1)
     lr: float = option(1e-3, "learning rate", gt=0)
     data_fraction: float = option(0.5, "fraction of each split's windows used per run", gt=0, max=1)
@@ -82,8 +86,9 @@ class DemoConfig(Config):
                          "added, models.experts; one network trained on both leans on the tactile stream that "
                          "separates the training objects) or joint (one compact network on both)",
                          choices=("experts", "joint"))
-    fusion_tactile_weight: float = option(0.5, "experts: the tactile expert's weight (0.5: the best validation F1 over "
-                                          "seeds 0-2, docs/results/camera.md)", min=0)
+    fusion_tactile_weight: float | None = option(
+        None, "experts: the tactile expert's weight; null: chosen per job on the validation split from FUSION_WEIGHTS "
+              "(never the test split; docs/results/camera.md)", min=0)
     start_offset: int | None = option(
         None, "visual frames skipped at the start of every case (default: up to the first frame of the lift)", min=0)
     augment: bool | dict[str, float] = option(
@@ -119,6 +124,9 @@ class DemoConfig(Config):
         if self.closed_loop_model not in ("best-val", "prefer-tactile") and self.closed_loop_model not in self.modalities:
             raise ConfigError(f"DemoConfig.closed_loop_model must be 'best-val', 'prefer-tactile' or one of the trained "
                               f"modalities {list(self.modalities)}, got {self.closed_loop_model!r}")
+        if self.fusion == "experts" and self.fusion_tactile_weight is None and self.val_objects == 0:
+            raise ConfigError("DemoConfig.fusion_tactile_weight: null (chosen on validation) needs val_objects >= 1; "
+                              "set a weight or validation objects")
         if {"width", "modality"} & set(self.model_options):
             raise ConfigError("DemoConfig.model_options: expected a mapping of model options other than width and "
                               f"modality (set model_width / modalities), got {self.model_options!r}")
@@ -250,23 +258,58 @@ def compose_experts(config: DemoConfig, data: Path, held: list[str],
     if any(json.loads(t["visual"]) != json.loads(t["tactile"]) for t in texts.values()):
         raise RuntimeError(f"{runs['visual']} and {runs['tactile']}: the experts were trained on other splits or "
                            "statistics; they cannot be combined")
-    digest = hashlib.sha1(json.dumps([r.name for r in runs.values()] + [config.fusion_tactile_weight]).encode()).hexdigest()[:10]
+    weight = config.fusion_tactile_weight
+    digest = hashlib.sha1(json.dumps([r.name for r in runs.values()] + [weight]).encode()).hexdigest()[:10]
     run = Path(config.out) / "runs" / f"compact_experts_fusion-{digest}"
     visual_cfg = TrainConfig.from_yaml(runs["visual"] / CONFIG_FILE)
     fused_cfg = visual_cfg.replace(model="compact_experts", model_config={
-        **visual_cfg.model_config, "modality": "fusion", "tactile_weight": config.fusion_tactile_weight})
+        **visual_cfg.model_config, "modality": "fusion", "tactile_weight": 0.5 if weight is None else weight})
+    choice_file = run / "tactile_weight.json"
     if not (run / CONFIG_FILE).is_file():  # assembled once; the config is written last, so a killed one is redone
         run.mkdir(parents=True, exist_ok=True)
         for name, text in texts.items():
             atomic_write_text(run / name, text["visual"])
         loaded = {m: load_run(runs[m]).model for m in runs}
-        save_best(run, CompactExperts.from_experts(loaded["visual"], loaded["tactile"], config.fusion_tactile_weight))
+        experts = CompactExperts.from_experts(loaded["visual"], loaded["tactile"], fused_cfg.model_config["tactile_weight"])
+        if weight is None:
+            val_set = build_run_data(fused_cfg, run_dir=run, progress=config.progress).val
+            weight, scores = choose_tactile_weight(experts, val_set)
+            experts = CompactExperts.from_experts(loaded["visual"], loaded["tactile"], weight)
+            fused_cfg = fused_cfg.replace(model_config={**fused_cfg.model_config, "tactile_weight": weight})
+            atomic_write_text(choice_file, json.dumps({"tactile_weight": weight, "split": "val",
+                                                       "val_f1": {str(w): f for w, f in scores.items()}}, indent=1))
+        save_best(run, experts)
         atomic_write_text(run / CONFIG_FILE, fused_cfg.to_yaml())
     val = evaluate_run(run, split="val", progress=config.progress)["metrics"]
     evaluation = evaluate_run(run, split="test", progress=config.progress)
+    chosen = TrainConfig.from_yaml(run / CONFIG_FILE).model_config["tactile_weight"]
     return {"modality": "fusion", "run": str(run), "best_epoch": "experts", "best_val": val, "epochs_run": 0,
-            "train_seconds": 0.0, "evaluation": evaluation,
+            "train_seconds": 0.0, "evaluation": evaluation, "tactile_weight": chosen,
+            "tactile_weight_source": "validation" if choice_file.is_file() else "config",
             "experts": {m: str(r) for m, r in runs.items()}}
+
+
+def choose_tactile_weight(experts, dataset, weights: tuple[float, ...] = FUSION_WEIGHTS,
+                          batch_size: int = 128) -> tuple[float, dict[float, float]]:
+    """The tactile weight of best macro F1 on ``dataset`` (the validation split, never the test one)
+    and every weight's F1; the experts' log-probabilities are computed once. Ties: the smaller weight."""
+    import torch
+    from torch.utils.data import DataLoader
+
+    from graspstate.training.metrics import compute_metrics
+
+    if len(dataset) == 0:
+        raise ValueError("choose_tactile_weight: the validation split is empty")
+    v, t, y = [], [], []
+    experts.eval()
+    with torch.no_grad():
+        for visual, tactile, label in DataLoader(dataset, batch_size=batch_size):
+            v.append(torch.log_softmax(experts.visual_expert(visual, None), dim=1))
+            t.append(torch.log_softmax(experts.tactile_expert(None, tactile), dim=1))
+            y.append(label)
+    lv, lt, labels = torch.cat(v), torch.cat(t), torch.cat(y).numpy()
+    scores = {float(w): compute_metrics(labels, (lv + w * lt).argmax(dim=1).numpy()).f1 for w in weights}
+    return max(scores, key=lambda w: (scores[w], -w)), scores
 
 
 def real_data_root(config: DemoConfig) -> Path | None:

@@ -131,8 +131,11 @@ def _model_section(variants: Sequence[dict], out: Path) -> list[str]:
                      f"{cost.get('latency_ms', float('nan')):.2f} | {v['best_epoch']} | {v['train_seconds']:.0f} |")
     for v in variants:
         if v.get("experts"):
+            weight = v.get("tactile_weight")
+            how = ("chosen on the validation split" if v.get("tactile_weight_source") == "validation"
+                   else "`fusion_tactile_weight`")
             lines += ["", f"The {v['modality']} variant is `compact_experts` (`models.experts`): the visual and the tactile "
-                      "variants' log-probabilities added, the tactile one weighted by `fusion_tactile_weight`; "
+                      f"variants' log-probabilities added, the tactile one weighted by {weight} ({how}); "
                       "assembled from their trained weights, so it has no training of its own."]
     for v in variants:
         real = v.get("real")
