@@ -101,7 +101,7 @@ def main() -> int:
         live = run_live(rig, run, objects, args.starts, args.controllers, out / "live", config)
         live_s = time.perf_counter() - t
     finally:
-        proc.send_signal(2)
+        proc.terminate()  # SIGTERM: a twin started from a background shell ignores SIGINT
         proc.wait(timeout=30)
     live_ticks = [x for tr in json.loads((out / "live" / "live.json").read_text())["traces"] for x in tr["tick_ms"]]
 

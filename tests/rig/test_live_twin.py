@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import os
 import subprocess
 import sys
@@ -28,8 +29,10 @@ def _start_twin_process(tmp_path: Path) -> tuple[subprocess.Popen, dict]:
                                         "image_size": 16, "object": OBJECT, "trial": SHORT}}))
     ports = tmp_path / "ports.json"
     env = {**os.environ, "PYTHONPATH": str(REPO / "src"), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    # SIGINT ignored, as for a twin a non-interactive shell starts in the background: SIGTERM must stop it
     proc = subprocess.Popen([sys.executable, "-m", "graspstate", "twin", "--config", str(cfg), "--ports-file", str(ports)],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     end = time.monotonic() + 60
     while not ports.exists():
         if proc.poll() is not None or time.monotonic() > end:
@@ -62,8 +65,9 @@ def test_live_against_a_twin_process_decides_as_the_in_process_loop(tmp_path, mo
         result = run_live(rig_for(_Ports(ports)), constant_run(0), [OBJECT], ["sliding"], ["paper"],
                           tmp_path / "live", config)
     finally:
-        proc.send_signal(2)
+        proc.terminate()
         proc.wait(timeout=20)
+    assert proc.returncode == 0 and "twin stopped:" in proc.stdout.read()  # a clean stop, its stats printed
     ref = {r["controller"]: r for r in reference["trials"]}
     live = {r["controller"]: r for r in result["trials"]}
     assert set(live) == {"hold", "paper"}

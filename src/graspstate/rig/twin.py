@@ -25,7 +25,9 @@ as on a real rig with a slow loop.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import signal
 import threading
 import time
 from dataclasses import dataclass, field, fields
@@ -361,10 +363,29 @@ def load_twin_config(path: Path | str) -> TwinConfig:
         raise ValueError(f"{path}: twin: {exc}") from exc
 
 
+@contextlib.contextmanager
+def _stop_on_sigterm():
+    """SIGTERM stops the twin as Ctrl-C does (servers closed, stats returned). A twin started in the
+    background by a non-interactive shell inherits SIGINT ignored, so SIGTERM is how a caller
+    (``benchmarks/bench_rig.py``, the tests) stops it reliably. Main thread only; restored after."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    before = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, before)
+
+
 def serve_twin(config: TwinConfig, ports_file: Path | str | None = None, duration_s: float | None = None,
                view=None) -> dict:
-    """Run the twin until Ctrl-C (or ``duration_s``); ``ports_file`` receives the bound ports as JSON."""
-    with Twin(config, view=view) as twin:
+    """Run the twin until Ctrl-C or SIGTERM (or ``duration_s``); ``ports_file`` receives the bound ports as JSON."""
+    with _stop_on_sigterm(), Twin(config, view=view) as twin:
         if ports_file is not None:
             atomic.write_text(ports_file, json.dumps(twin.ports))
         print(f"twin serving {config.object}: " + ", ".join(f"{k} {v}" for k, v in twin.ports.items()), flush=True)
