@@ -33,7 +33,7 @@ from graspstate.sim.sensors import TactileSensorModel, TaxelPad, WristCamera, ta
 SIGNED_FIELDS = frozenset({"camera_dx_mm", "camera_dy_mm", "camera_dz_mm", "camera_pitch_deg", "camera_roll_deg",
                            "camera_fov_deg"})
 PHASES = ("approach", "close", "lift", "hold")
-# Columns of ``state_per_visual_frame`` (one row per visual frame) and of GraspState.as_row().
+# Columns of ``state_per_visual_frame`` (one row per visual frame) and of SessionState.as_row().
 _SENSOR = TactileSensorModel.fitted()  # the defaults of the tactile_* fields below
 _CLOCK = load_fit()["clock"]
 STATE_COLUMNS = (
@@ -172,8 +172,9 @@ class TrialConfig(Config):
 
 
 @dataclass(frozen=True)
-class GraspState:
-    """The true state of the rig at one instant (what the closed loop is scored against)."""
+class SessionState:
+    """The true state of the simulated rig at one instant (what the closed loop is scored against);
+    its ``state`` field is the instantaneous ``domain.GraspState`` label."""
 
     time_ms: float
     phase: int  # index into PHASES
@@ -201,7 +202,7 @@ class Tick:
     time_ms: float
     tactile: np.ndarray  # float32 [n, 4, 4, 3] pad readings in counts (x normal load, y, z; sensors.py)
     tactile_times_ms: np.ndarray  # float64 [n]
-    state: GraspState
+    state: SessionState
     tactile_forces: np.ndarray | None = None  # float32 [n, 4, 4, 3] true forces, N (shear x, shear y, normal)
 
 
@@ -318,7 +319,7 @@ class GraspSession:
         self._slip_hist: list[tuple[float, float]] = []
         self.max_slip_mm = 0.0
         self.peak_deformation_mm = 0.0
-        self._last_state: GraspState | None = None
+        self._last_state: SessionState | None = None
         self._base_stiffness = m.flex_stiffness.copy()
         self._touch_time: float | None = None
 
@@ -443,7 +444,7 @@ class GraspSession:
             self.max_slip_mm = max(self.max_slip_mm, slip)
             self._slip_hist.append((self.time_s, slip))
 
-    def _state(self, normal_force: float) -> GraspState:
+    def _state(self, normal_force: float) -> SessionState:
         c = self.config
         deformation = max(0.0, self._rest_extent - self._object_extent_x())
         slip = self._slip_hist[-1][1] if self._slip_hist else 0.0
@@ -460,7 +461,7 @@ class GraspSession:
             state = EXCESSIVE
         else:
             state = APPROPRIATE
-        return GraspState(
+        return SessionState(
             time_ms=c.time_base_ms + self._step * self._dt_ms, phase=self.phase, state=state,
             width_mm=self._gap_mm(), deformation_mm=deformation, slip_mm=slip, slip_speed_mm_s=speed,
             object_lift_mm=self._object_z() - self._rest_z, stage_lift_mm=self._stage_mm(),
@@ -497,7 +498,7 @@ class GraspSession:
         return Tick(frame, self._last_state.time_ms, tactile, np.asarray(times, np.float64), self._last_state, forces)
 
     @property
-    def state(self) -> GraspState | None:
+    def state(self) -> SessionState | None:
         """The true state at the last camera tick (None before the first tick)."""
         return self._last_state
 
@@ -533,7 +534,7 @@ class TrialResult:
     seed: int
     outcome: TrialOutcome
     recording: CaseRecording | None
-    states: list[GraspState] = field(default_factory=list)
+    states: list[SessionState] = field(default_factory=list)
 
     @property
     def label(self) -> int:
