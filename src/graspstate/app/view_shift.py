@@ -22,9 +22,7 @@ from graspstate.app.scoring import score_run_on
 from graspstate.atomic import write_text as atomic_write_text
 
 # The shifted test views (TrialConfig camera_* fields): each at the edge of camera.yaml's jitter
-# ranges; the randomised regime draws its training views from 1.5 times those ranges, so every test
-# view, the 12 mm move in three axes at once included (a corner of the ranges' box, which a draw
-# within them almost never reaches), lies inside what it has seen; the fixed regime has seen none.
+# ranges, so the randomised regime has seen views this far from nominal, the fixed one has not.
 VIEWS: dict[str, dict[str, float]] = {
     "nominal": {},
     "pitch +8 deg": {"camera_pitch_deg": 8.0},
@@ -32,7 +30,7 @@ VIEWS: dict[str, dict[str, float]] = {
     "roll +8 deg": {"camera_roll_deg": 8.0},
     "moved 12 mm (x, -y, +z)": {"camera_dx_mm": 12.0, "camera_dy_mm": -12.0, "camera_dz_mm": 12.0},
 }
-REGIMES = {"fixed view": 0.0, "randomised view": 1.5}
+REGIMES = {"fixed view": 0.0, "randomised view": 1.0}
 
 
 def _regime_config(base: DemoConfig, out: Path, name: str, jitter: float, modalities: Sequence[str]) -> DemoConfig:

@@ -114,7 +114,7 @@ class TrialConfig(Config):
     # drawn from a stream of their own, so they never change a trial's physics or tactile readings
     photo_textures: float = 0.0  # chance of a procedural photo-like object texture instead of the checker
     scene_randomisation: float = 0.0  # share of camera.yaml's lighting/exposure/clutter/table ranges
-    view_jitter: float = 0.0  # multiple of camera.yaml's per-trial camera pose jitter ranges (0-2)
+    view_jitter: float = 0.0  # share of camera.yaml's per-trial camera pose jitter ranges
     camera_dx_mm: float = 0.0  # a fixed shift of the camera from its nominal pose (signed)
     camera_dy_mm: float = 0.0
     camera_dz_mm: float = 0.0
@@ -129,12 +129,9 @@ class TrialConfig(Config):
             if not isinstance(value, (int, float)) or not np.isfinite(value) or not low_ok:
                 raise ValueError(f"TrialConfig.{f.name}={value!r}: expected a finite number"
                                  + ("" if f.name in SIGNED_FIELDS else " >= 0"))
-        for name in ("photo_textures", "scene_randomisation"):
+        for name in ("photo_textures", "scene_randomisation", "view_jitter"):
             if getattr(self, name) > 1:
                 raise ValueError(f"TrialConfig.{name}={getattr(self, name)!r}: expected a share in [0, 1]")
-        if self.view_jitter > 2:  # training wider than the ranges a model must survive
-            raise ValueError(f"TrialConfig.view_jitter={self.view_jitter!r}: expected a multiple of camera.yaml's "
-                             "jitter ranges in [0, 2]")
         try:
             check_view(self)
         except ValueError as exc:
