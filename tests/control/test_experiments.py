@@ -176,3 +176,22 @@ def test_batch_draws_each_object_and_start_its_own_grasp_shared_by_the_controlle
     saved = json.loads((tmp_path / "tofu_box_sliding_1.json").read_text())
     assert [t["seed"] for t in saved] == [session_seed(0, "tofu_box", "sliding", 1)] * 2
     assert len(result["pngs"]) == 4 and all(Path(p).is_file() for p in result["pngs"])
+
+
+def test_fresh_draws_and_the_adaptive_controllers_settings(tmp_path):
+    """first_draw runs draws a choice was not made on; adaptive overrides reach the adaptive controller only."""
+    config = ExperimentConfig(jpeg_quality=None, draws=1, first_draw=5, adaptive={"settle_ticks": 0, "confirm_ticks": 3})
+    assert list(config.draw_indices) == [5]
+    adaptive = config.controller("adaptive")
+    assert (adaptive.config.settle_ticks, adaptive.config.confirm_ticks) == (0, 3)
+    assert ExperimentConfig().controller("adaptive").config.settle_ticks == 3  # its default
+    assert config.controller("paper").name == "paper"
+    result = run_batch("unused", ["yogurt_cup"], ["sliding"], ["adaptive"], tmp_path, config,
+                       TrialConfig(lift_mm=2.0, hold_s=0.05), progress=False, loaded=_run(state=0))
+    assert {r["draw"] for r in result["trials"]} == {5}
+    assert {r["seed"] for r in result["trials"]} == {session_seed(0, "yogurt_cup", "sliding", 5)}
+    assert (tmp_path / "yogurt_cup_sliding_5.json").is_file() and not (tmp_path / "yogurt_cup_sliding.json").exists()
+    with pytest.raises(ValueError, match="AdaptiveConfig"):
+        ExperimentConfig(adaptive={"settle": 2})
+    with pytest.raises(ValueError, match="first_draw \\+ draws must be <= 1000"):
+        ExperimentConfig(first_draw=999, draws=2)

@@ -46,8 +46,8 @@ from tqdm import tqdm
 
 from graspstate import atomic
 from graspstate.control.assessor import AssessorConfig, GraspStateAssessor
-from graspstate.config import Config, option
-from graspstate.control.policies import Controller, create_controller
+from graspstate.config import Config, ConfigError, option
+from graspstate.control.policies import AdaptiveConfig, Controller, create_controller
 from graspstate.data.layout import write_image
 from graspstate.domain import LABELS, GripperLimits
 from graspstate.runs import Run, load_run
@@ -96,6 +96,24 @@ class ExperimentConfig(Config):
     seed: int = option(0, "seed of the simulated trials (each object, start and draw gets its own from it)", min=0)
     draws: int = option(1, "trials per object and start, each with its own scene and sensor draw", min=1,
                         max=_MAX_DRAWS)
+    first_draw: int = option(0, "index of the first draw: draws first_draw .. first_draw + draws - 1 (fresh draws "
+                             "check a choice made on the first ones)", min=0, max=_MAX_DRAWS - 1)
+    adaptive: dict = option(default_factory=dict, help="AdaptiveConfig fields of the adaptive controller "
+                            "(e.g. {settle_ticks: 0}); default: its defaults")
+
+    def validate(self) -> None:
+        if self.first_draw + self.draws > _MAX_DRAWS:
+            raise ConfigError(f"ExperimentConfig: first_draw + draws must be <= {_MAX_DRAWS}, got "
+                              f"{self.first_draw} + {self.draws}")
+        AdaptiveConfig.from_dict(dict(self.adaptive), source="ExperimentConfig.adaptive")
+
+    @property
+    def draw_indices(self) -> range:
+        return range(self.first_draw, self.first_draw + self.draws)
+
+    def controller(self, name: str, limits: GripperLimits | None = None) -> Controller:
+        """The named controller, the adaptive one with ``adaptive``'s settings."""
+        return create_controller(name, limits, **(dict(self.adaptive) if name == "adaptive" else {}))
 
     def preset(self, spec, start: str) -> tuple[float, float]:
         """(width mm, force N) of a ``sliding`` or ``excessive`` start on object ``spec``."""
@@ -341,7 +359,7 @@ def compare_on_object(run: Run, spec, start: str, controllers: Sequence[str], ou
     """``hold`` plus each controller from one preset on one object, on draw ``draw``: traces JSON and one PNG."""
     limits = GripperLimits(force_quantum_n=config.force_quantum_n)
     assessor = run_assessor(run)
-    traces = [run_closed_loop(spec, assessor, create_controller(name, limits), start, config, trial_config, view,
+    traces = [run_closed_loop(spec, assessor, config.controller(name, limits), start, config, trial_config, view,
                               draw=draw)
               for name in ("hold", *[c for c in controllers if c != "hold"])]
     stem = trial_stem(spec.name, start, draw)
@@ -359,9 +377,9 @@ def run_control(run: Path | str, object_name: str, start: str, controller: str =
     loaded = load_run(run)
     spec = load_catalogue().get(object_name)
     out = Path(out) if out is not None else loaded.path / "control"
-    traces = [t for d in range(config.draws)
+    traces = [t for d in config.draw_indices
               for t in compare_on_object(loaded, spec, start, [controller], out, config, trial_config, view=view, draw=d)]
-    stem = trial_stem(spec.name, start)
+    stem = trial_stem(spec.name, start, config.first_draw)
     return {"png": str(out / f"{stem}.png"), "json": str(out / f"{stem}.json"), "scores": [t.scores() for t in traces]}
 
 
@@ -381,7 +399,7 @@ def run_batch(run: Path | str, objects: Sequence[str] | None = None, starts: Seq
     specs = [catalogue.get(n) for n in names]
     out = Path(out) if out is not None else loaded.path / "control"
     rows, pngs = [], []
-    jobs = [(spec, start, draw) for spec in specs for start in starts for draw in range(config.draws)]
+    jobs = [(spec, start, draw) for spec in specs for start in starts for draw in config.draw_indices]
     for spec, start, draw in tqdm(jobs, desc="closed loop", unit="preset", disable=not progress):
         traces = compare_on_object(loaded, spec, start, controllers, out, config, trial_config, view, draw=draw)
         rows += [t.scores() for t in traces]

@@ -37,7 +37,7 @@ from graspstate.control.experiments import (
     DEFAULT_CONTROLLERS, STARTS, ExperimentConfig, TrialTrace, jpeg_roundtrip, plot_traces, run_assessor, session_seed,
     summarise, summary_markdown,
 )
-from graspstate.control.policies import Controller, create_controller
+from graspstate.control.policies import Controller
 from graspstate.domain import GripperLimits
 from graspstate.hardware.transport import RigError
 from graspstate.rig.config import RigConfig
@@ -226,7 +226,7 @@ def run_live(rig_config: RigConfig, loaded, objects: Sequence[str] | None = None
 
     if config.draws != 1:
         raise ValueError(f"ExperimentConfig.draws={config.draws}: graspstate live runs one trial per object and start "
-                         "(draw 0 on the twin); expected 1")
+                         "(draw first_draw on the twin); expected 1")
     out = Path(out)
     catalogue = load_catalogue()
     names = list(objects) if objects else list(loaded.test_objects)
@@ -246,8 +246,9 @@ def run_live(rig_config: RigConfig, loaded, objects: Sequence[str] | None = None
                     traces = []
                     for cname in ("hold", *[c for c in controllers if c != "hold"]):
                         try:
-                            trace, extras = run_trial(rig, run_assessor(loaded), create_controller(cname, limits), name,
-                                                      start, width, force, session_seed(config.seed, name, start),
+                            trace, extras = run_trial(rig, run_assessor(loaded), config.controller(cname, limits), name,
+                                                      start, width, force,
+                                                      session_seed(config.seed, name, start, config.first_draw),
                                                       view, on_tick)
                         except Interrupted as stop:
                             result["interrupted"] = True
