@@ -182,13 +182,21 @@ def _train_config(args, resume: bool = False):
     return resolve_config(args.config, args.out, resume, **given_arguments(args, TrainConfig))
 
 
+def _pad_redraw(root, share: float):
+    """The simulator's pad for ``TrainConfig.tactile_redraw`` (imported only when a run uses it)."""
+    from graspstate.sim.sensors import PadRedraw
+
+    return PadRedraw.for_dataset(root, share)
+
+
 @command("train", "train a model; select on validation, score test once (torchrun for several processes)")
 @arguments(_add_train)
 def _train(args) -> int:
     from graspstate.training.api import train
 
     check_output_folder(args.out, "run folder")
-    result = train(_train_config(args, args.resume), args.out, resume=args.resume, progress=not args.no_progress)
+    result = train(_train_config(args, args.resume), args.out, resume=args.resume, progress=not args.no_progress,
+                   tactile_redraw=_pad_redraw)
     if result.test is not None:
         t = result.test
         print(f"{args.out}: best epoch {result.best_epoch} (validation F1 {100 * result.best_val.get('f1', 0):.2f}%); "

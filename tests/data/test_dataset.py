@@ -265,3 +265,73 @@ def test_visual_augment_is_seeded_per_epoch_and_validated(tiny):
         VisualAugment(shift=1.5)
     with pytest.raises(ValueError, match="labels"):
         AugmentedWindows(ds, VisualAugment(), seed=0, labels=ds.labels[:3])
+
+
+class _ScaledRedraw:
+    """A stand-in for sim.sensors.PadRedraw: pixels = the forces' normal axis x 10 on every channel,
+    plus the rng's first draw, so a test sees which frames, history and rng it was given."""
+
+    def __init__(self, share: float, history_frames: int = 3):
+        self.share, self.history_frames, self.calls = share, history_frames, []
+
+    def render(self, forces, times_ms, rng):
+        self.calls.append((len(forces), float(times_ms[0])))
+        px = np.clip(10 * np.asarray(forces)[..., 2:3] + rng.integers(0, 5), 0, 255)
+        return np.repeat(px, 3, axis=-1).astype(np.uint8)
+
+
+def _with_forces(root, objects=("a", "b")):
+    """Give every case a tactile_forces.npy (normal force = tactile frame index / 10)."""
+    for obj in objects:
+        for case in (root / obj).iterdir():
+            n = len(list((case / layout.TACTILE_DIR).glob("*.jpg")))
+            forces = np.zeros((n, 4, 4, 3), np.float32)
+            forces[..., 2] = (np.arange(n) / 10.0)[:, None, None]
+            np.save(case / "tactile_forces.npy", forces)
+    return root
+
+
+def test_tactile_redraw_reencodes_a_share_of_windows_from_the_true_forces(small_copy, tmp_path):
+    from torch.utils.data import Subset
+
+    root = _with_forces(small_copy)
+    for cache in (None, tmp_path / "cache"):
+        ds = GSAWindowDataset(root, ["a"], WindowSpec(5, 1), image_size=16, cache_dir=cache)
+        redraw = _ScaledRedraw(share=1.0)
+        aug = AugmentedWindows(ds, None, seed=3, labels=ds.labels, tactile=redraw)
+        for k in range(len(ds)):
+            visual, tactile, label = aug[k]
+            base_visual, base_tactile, base_label = ds[k]
+            assert torch.equal(visual, base_visual) and label == base_label  # no visual augment: untouched
+            idx = ds._tidx[k]
+            # frame i of a case has normal force i / 10: the redraw's pixel is i (+ the rng's draw)
+            values = np.round(255 * tactile[2, :, 0, 0].numpy())  # without stats: pixels / 255
+            offset = values - idx
+            assert np.all(offset == offset[0]) and 0 <= offset[0] < 5
+            rendered, _ = redraw.calls[-1]
+            assert rendered == idx.max() + 1 - max(0, idx.min() - 3)  # the window and up to 3 frames before it
+        assert torch.equal(aug[2][1], aug[2][1])  # seeded per (seed, epoch, window)
+    # share 0: nothing redrawn; a Subset of the dataset works; the visual draws do not depend on it
+    ds = GSAWindowDataset(root, ["a"], WindowSpec(5, 1), image_size=16)
+    none = AugmentedWindows(ds, None, seed=3, labels=ds.labels, tactile=_ScaledRedraw(0.0))
+    assert all(torch.equal(none[k][1], ds[k][1]) for k in range(len(ds)))
+    sub = Subset(ds, [4, 1])
+    aug = AugmentedWindows(sub, VisualAugment(), seed=3, labels=ds.labels[[4, 1]], tactile=_ScaledRedraw(1.0))
+    plain = AugmentedWindows(sub, VisualAugment(), seed=3, labels=ds.labels[[4, 1]])
+    assert torch.equal(aug[0][0], plain[0][0]) and not torch.equal(aug[0][1], plain[0][1])
+    assert np.all(np.round(255 * aug[0][1][2, :, 0, 0].numpy()) - ds._tidx[4] < 5)
+
+
+def test_tactile_redraw_of_a_case_without_true_forces_names_the_file(small_copy):
+    ds = GSAWindowDataset(small_copy, ["a"], WindowSpec(5, 1), image_size=16)
+    aug = AugmentedWindows(ds, None, seed=0, labels=ds.labels, tactile=_ScaledRedraw(1.0))
+    with pytest.raises(DataFormatError, match=r"tactile_forces\.npy.*graspstate simulate"):
+        aug[0]
+    case = ds.sources[0].ref.path
+    np.save(case / "tactile_forces.npy", np.zeros((3, 4, 4, 3), np.float32))
+    ds = GSAWindowDataset(small_copy, ["a"], WindowSpec(5, 1), image_size=16)
+    with pytest.raises(DataFormatError, match=r"shape \(3, 4, 4, 3\), expected \(\d+, 4, 4, 3\)"):
+        AugmentedWindows(ds, None, seed=0, labels=ds.labels, tactile=_ScaledRedraw(1.0))[0]
+    with pytest.raises(TypeError, match="GSAWindowDataset"):
+        AugmentedWindows(torch.utils.data.TensorDataset(torch.zeros(2, 1), torch.zeros(2)), None, 0,
+                         np.zeros(2), tactile=_ScaledRedraw(1.0))

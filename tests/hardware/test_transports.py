@@ -150,7 +150,7 @@ def test_ur_arm_lifts_asynchronously_20mm_at_10mm_s_and_stops():
 
 def test_camera_grabs_stamped_cropped_frames_from_an_mjpeg_stream():
     pytest.importorskip("cv2")
-    from graspstate.control.experiments import encode_jpeg
+    from graspstate.data.layout import encode_jpeg
     from graspstate.hardware.camera import Camera
 
     server = MjpegServer("127.0.0.1", 0).start()
@@ -173,7 +173,7 @@ def test_camera_grabs_stamped_cropped_frames_from_an_mjpeg_stream():
             assert abs(int(a.frame[10, 10, 0]) - 200) < 12 and a.frame[10, 10, 2] < 45  # RGB, not BGR; bars cropped
         with Camera(server.url, size=None, crop=None, reader="mjpeg").start(wait_s=5.0) as cam:
             c = cam.next_frame(1.0)  # decoded by libjpeg, exactly as the dataset's frames are read
-            from graspstate.control.experiments import jpeg_roundtrip
+            from graspstate.data.layout import jpeg_roundtrip
 
             np.testing.assert_array_equal(c.frame, jpeg_roundtrip(frame, 95))
     finally:

@@ -1,4 +1,5 @@
 import ctypes.util
+import json
 import os
 import subprocess
 import sys
@@ -163,3 +164,62 @@ def test_the_fitted_pad_loads_rows_0_1_first_on_a_light_grip():
     assert np.mean(light) > 0.57 and 0.45 < np.mean(firm) < np.mean(light) - 0.05
     flat = _SensorInstance(replace(model, tilt_mm=0.0, tilt_mean_mm=0.0), np.random.default_rng(0)).gap
     assert foundation_shares(cover, flat, 0.5, model.foundation_n_per_mm)[:2].sum() == pytest.approx(0.5)
+
+
+# ---------------------------------------------------------------- pad redraw (training augmentation)
+
+def _spreadless(**extra) -> dict:
+    """TrialConfig fields of a pad without draws: no gain or ratio spread, noise, dead channels or creep."""
+    zero = ("object_gain_log_sd", "taxel_gain_log_sd", "ratio_y_log_sd", "ratio_z_log_sd", "object_ratio_y_log_sd",
+            "object_ratio_z_log_sd", "noise_x", "noise_y", "noise_z", "dead_x", "dead_y", "dead_z", "relax_per_s")
+    return {**{f"tactile_{k}": 0.0 for k in zero}, **extra}
+
+
+def test_pad_redraw_reproduces_the_simulated_pad_from_its_true_forces(cube):
+    from graspstate.sim.sensors import REDRAW_HISTORY_FRAMES, PadRedraw
+    from graspstate.sim.trial import TrialConfig, run_trial
+
+    config = TrialConfig(**_spreadless())
+    result = run_trial(cube, 0.0, 12.0, seed=5, image_size=8, config=config)
+    rec = result.recording
+    forces, times = rec.extras["tactile_forces"], rec.tactile_times
+    redraw = PadRedraw(model=config.sensor_model(), jpeg_quality=None)
+    again = redraw.render(forces, times, np.random.default_rng(0))
+    assert again.shape == rec.tactile.shape and again.dtype == np.uint8
+    # once the elastomer's lag has forgotten the unrecorded frames before the recording, the
+    # redraw is the simulator's own reading (float32 storage of the forces: at most one level)
+    h = REDRAW_HISTORY_FRAMES
+    diff = np.abs(again[h:].astype(int) - rec.tactile[h:].astype(int))
+    assert rec.tactile[h:].max() > 50 and diff.max() <= 1
+
+
+def test_pad_redraw_draws_a_new_pad_per_rng_and_repeats_with_the_same_seed(cube):
+    from graspstate.sim.sensors import PadRedraw
+    from graspstate.sim.trial import run_trial
+
+    rec = run_trial(cube, 0.0, 12.0, seed=5, image_size=8).recording
+    forces, times = rec.extras["tactile_forces"], rec.tactile_times
+    redraw = PadRedraw()  # the fitted pad: gains, ratios, dead channels, noise and the 4:2:0 JPEG
+    a, b = (redraw.render(forces, times, np.random.default_rng(s)) for s in (1, 2))
+    np.testing.assert_array_equal(a, redraw.render(forces, times, np.random.default_rng(1)))
+    # another draw: the per-taxel pattern of the loaded pad changes, not only the noise
+    loaded = slice(len(a) // 2, None)
+    pattern = [x[loaded].astype(float).mean(axis=0)[..., 0].ravel() for x in (a, b)]
+    assert np.corrcoef(*pattern)[0, 1] < 0.9
+    with pytest.raises(ValueError, match=r"forces \[n, 4, 4, 3\]"):
+        redraw.render(forces[:, :2], times, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="share"):
+        PadRedraw(share=1.5)
+
+
+def test_pad_redraw_for_a_dataset_uses_its_manifest_sensor_model(tmp_path):
+    from graspstate.data.layout import DataFormatError
+    from graspstate.sim.sensors import PadRedraw, TactileSensorModel
+
+    with pytest.raises(DataFormatError, match="manifest.json.*graspstate simulate"):
+        PadRedraw.for_dataset(tmp_path, 0.5)
+    settings = {"trial_config": {"tactile_noise_x": 0.0, "tactile_full_x": 123.0, "tactile_hz": 66.0}}
+    (tmp_path / "manifest.json").write_text(json.dumps({"settings": settings, "cases": []}))
+    redraw = PadRedraw.for_dataset(tmp_path, 0.5)
+    assert redraw.share == 0.5 and redraw.model.full_x == 123.0 and redraw.model.noise_x == 0.0
+    assert redraw.model.full_y == TactileSensorModel.fitted().full_y  # fields the manifest does not name: the fit's

@@ -172,3 +172,26 @@ def test_augment_applies_to_training_windows_only(tiny_config, tmp_path, monkeyp
 
     again = evaluate_run(tmp_path / "run", split="test", progress=False)
     assert again["metrics"]["f1"] == pytest.approx(result.test.f1)
+
+
+def test_tactile_redraw_needs_the_pad_from_above_and_wraps_the_training_split(tiny_config, tmp_path, monkeypatch):
+    from graspstate.config import ConfigError
+    from graspstate.data.dataset import AugmentedWindows
+
+    with pytest.raises(ConfigError, match="tactile_redraw.*PadRedraw.for_dataset"):
+        train(tiny_config.replace(tactile_redraw=0.5), tmp_path / "bare", progress=False)
+
+    class NeverRedraws:  # the plumbing only; sim.sensors.PadRedraw is tested with the simulator
+        history_frames = 0
+
+        def __init__(self, share):
+            self.share = 0.0  # no window is redrawn, so the tiny dataset needs no true forces
+
+    asked, seen = [], {}
+    original = loop.Trainer._final_test
+    monkeypatch.setattr(loop.Trainer, "_final_test", lambda self: (seen.update(train=self.data.train), original(self))[1])
+    train(tiny_config.replace(tactile_redraw=0.5), tmp_path / "run", progress=False,
+          tactile_redraw=lambda root, share: (asked.append((root, share)), NeverRedraws(share))[1])
+    assert asked == [(tiny_config.data, 0.5)]
+    assert isinstance(seen["train"], AugmentedWindows) and isinstance(seen["train"].tactile, NeverRedraws)
+    assert seen["train"].augment is None  # tiny_config has no visual augment

@@ -35,6 +35,7 @@ from graspstate.domain import MODALITIES
 from graspstate.runs import load_run
 from graspstate.sim.generate import GenerateOptions, simulate
 from graspstate.sim.objects import load_catalogue
+from graspstate.sim.sensors import PadRedraw
 from graspstate.sim.trial import TrialConfig
 from graspstate.training.api import train
 from graspstate.training.config import TrainConfig
@@ -97,6 +98,9 @@ class DemoConfig(Config):
                                "global (the training split's per-axis statistics; with the fitted pad's "
                                "gain spreads it scores higher on the real recordings, docs/results/sim-to-real.md) "
                                "or window (each window divided by its load level)", choices=("global", "window"))
+    tactile_redraw: float = option(
+        0.0, "share of the tactile variant's training windows re-encoded by a freshly drawn simulated pad "
+             "(TrainConfig.tactile_redraw; teaches the tactile model that the pad's draw does not matter)", min=0, max=1)
     real_data: str | None = option(None, "real raw-tactile CSV recordings the tactile-only variant is also "
                                    "scored on, per object (default: ../shared/data/gsa-tactile-raw-3obj "
                                    "beside the repository when present; '': none)")
@@ -229,12 +233,13 @@ def _train_one(config: DemoConfig, data: Path, held: list[str], modality: str) -
         "start_offset": config.window_start_offset(), "tactile_norm": config.tactile_norm,
         "cache_dir": str(data.parent / f"{data.name}-cache"),
         **({"reference_frame": True} if config.reference_frame and modality != "tactile" else {}),
+        **({"tactile_redraw": config.tactile_redraw} if config.tactile_redraw and modality != "visual" else {}),
     }, source="demo")
     # one folder per training setting: a finished run is reused (resume returns at once), an
     # interrupted one continues, and a changed setting never collides with an old checkpoint
     digest = hashlib.sha1(json.dumps(tc.to_dict(), sort_keys=True).encode()).hexdigest()[:10]
     run = Path(config.out) / "runs" / f"{config.model}_{modality}-{digest}"
-    result = train(tc, run, resume=True, progress=config.progress)
+    result = train(tc, run, resume=True, progress=config.progress, tactile_redraw=PadRedraw.for_dataset)
     seconds = sum(r.get("seconds", 0.0) for r in result.history)  # epochs' own time, also when reused
     evaluation = evaluate_run(run, split="test", progress=config.progress)
     return {"modality": modality, "run": str(run), "best_epoch": result.best_epoch, "best_val": result.best_val,

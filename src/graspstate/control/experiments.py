@@ -31,7 +31,6 @@ so the model sees what it was trained on. Scores per trial:
 from __future__ import annotations
 
 import contextlib
-import io
 import json
 import math
 import time
@@ -41,14 +40,13 @@ from typing import Iterable, Sequence
 
 import numpy as np
 import torch
-from PIL import Image
 from tqdm import tqdm
 
 from graspstate import atomic
 from graspstate.control.assessor import AssessorConfig, GraspStateAssessor
 from graspstate.config import Config, ConfigError, option
 from graspstate.control.policies import AdaptiveConfig, Controller, create_controller
-from graspstate.data.layout import write_image
+from graspstate.data.layout import jpeg_roundtrip
 from graspstate.domain import LABELS, GripperLimits
 from graspstate.runs import Run, load_run
 from graspstate.sim.generate import trial_seed
@@ -186,21 +184,6 @@ class TrialTrace:
 
     def to_dict(self) -> dict:
         return {**asdict(self), "scores": self.scores()}
-
-
-def encode_jpeg(frame: np.ndarray, quality: int = 95) -> bytes:
-    """The frame's JPEG bytes as the dataset stores them (``layout.write_image``)."""
-    buf = io.BytesIO()
-    write_image(buf, frame, quality=quality)
-    return buf.getvalue()
-
-
-def jpeg_roundtrip(frame: np.ndarray, quality: int | None) -> np.ndarray:
-    """The frame as the dataset stores it: through ``layout.write_image``'s JPEG and back."""
-    if quality is None:
-        return frame
-    with Image.open(io.BytesIO(encode_jpeg(frame, quality))) as im:
-        return np.asarray(im.convert("RGB"))
 
 
 @contextlib.contextmanager

@@ -20,7 +20,7 @@ import numpy as np
 
 from graspstate import atomic
 from graspstate.data.layout import TACTILE_DIR, VISUAL_DIR, CaseRef, DataFormatError, case_csv_path
-from graspstate.data.sources import JpgCase
+from graspstate.data.sources import JpgCase, load_tactile_forces
 from graspstate.data.validate import BrokenCaseError, Problem, uses_csv
 
 CACHE_VERSION = 2
@@ -116,6 +116,12 @@ class CachedCase:
 
     def all_frames(self) -> tuple[np.ndarray, np.ndarray]:
         return self._array("visual"), self._array("tactile")
+
+    def tactile_forces(self) -> np.ndarray:
+        forces = self._maps.get("tactile_forces")
+        if forces is None:
+            forces = self._maps["tactile_forces"] = load_tactile_forces(self.ref, len(self.tactile_times))
+        return forces
 
     def __getstate__(self) -> dict:  # DataLoader workers re-open their own maps
         state = dict(self.__dict__)

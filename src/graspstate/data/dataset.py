@@ -13,18 +13,18 @@ import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping
+from typing import Mapping, Protocol
 
 import numpy as np
 import torch
-from torch.utils.data import Dataset
+from torch.utils.data import Dataset, Subset
 from tqdm import tqdm
 
 from graspstate.checks import check_number_fields
 from graspstate.data.cache import open_cached
 from graspstate.data.layout import DataFormatError, list_cases
 from graspstate.data.normalize import ChannelStats, compute_stats
-from graspstate.data.sources import CaseSource, CsvCase, JpgCase, is_tactile_only
+from graspstate.data.sources import CaseSource, CsvCase, JpgCase, channel_first, is_tactile_only
 from graspstate.data.splits import Split
 from graspstate.data.validate import check_case
 from graspstate.data.windows import WindowSpec, case_windows, resolve_offset, with_reference
@@ -191,6 +191,18 @@ class GSAWindowDataset(Dataset):
         tactile = torch.from_numpy(self._stats_or_identity.tactile_window(source.tactile(self._tidx[k])))
         return visual, tactile, int(self.labels[k])
 
+    def redrawn_tactile(self, k: int, redraw: "TactileRedraw", rng: np.random.Generator) -> torch.Tensor:
+        """Window ``k``'s tactile tensor with its frames encoded again by ``redraw`` from the case's
+        true taxel forces (a generated case's ``tactile_forces.npy``), normalised as ``self[k]``'s."""
+        source = self.sources[self.window_case[k]]
+        forces_of = getattr(source, "tactile_forces", None)
+        if forces_of is None:
+            raise DataFormatError(source.ref.path, "a tactile-only CSV case has no true taxel forces to redraw from")
+        idx = self._tidx[k]
+        lo, hi = max(0, int(idx.min()) - redraw.history_frames), int(idx.max()) + 1
+        frames = redraw.render(forces_of()[lo:hi], source.tactile_times[lo:hi], rng)
+        return torch.from_numpy(self._stats_or_identity.tactile_window(channel_first(frames[idx - lo])))
+
     @property
     def case_keys(self) -> list[str]:
         """``object/case`` of each loaded case; ``window_case`` indexes into it."""
@@ -259,20 +271,39 @@ def _shift_frames(x: np.ndarray, dy: int, dx: int) -> np.ndarray:
     return padded[..., top:top + h, left:left + w]
 
 
-class AugmentedWindows(Dataset):
-    """``base`` with :class:`VisualAugment` applied to each visual window (for the training split only).
+class TactileRedraw(Protocol):
+    """Re-encodes true taxel forces as tactile frames with a fresh sensor draw (``sim.sensors.PadRedraw``)."""
 
-    The draw for window ``k`` depends only on (``seed``, epoch, ``k``), so a resumed run sees the same
-    augmentation and the loader's background thread never touches the global RNG; the training loop
-    calls :meth:`set_epoch` before each epoch. ``labels`` (the base's, without decoding) is kept for
-    the loop's class checks.
+    share: float  # of the training windows redrawn
+    history_frames: int  # frames rendered before a window, for the sensor's lag
+
+    def render(self, forces: np.ndarray, times_ms: np.ndarray, rng: np.random.Generator) -> np.ndarray: ...
+
+
+class AugmentedWindows(Dataset):
+    """``base`` with training-time augmentation (for the training split only): :class:`VisualAugment`
+    on each visual window and, with ``tactile``, a ``share`` of the windows' tactile frames
+    re-encoded by a freshly drawn pad (:class:`TactileRedraw`; ``base`` is a
+    :class:`GSAWindowDataset` of generated cases or a ``Subset`` of one).
+
+    The draws for window ``k`` depend only on (``seed``, epoch, ``k``), so a resumed run sees the
+    same augmentation and the loader's background thread never touches the global RNG; the
+    tactile draw has a stream of its own, so turning it on leaves the visual draws as they were.
+    The training loop calls :meth:`set_epoch` before each epoch. ``labels`` (the base's, without
+    decoding) is kept for the loop's class checks.
     """
 
-    def __init__(self, base: Dataset, augment: VisualAugment, seed: int, labels: np.ndarray):
-        self.base, self.augment, self.seed = base, augment, int(seed)
+    def __init__(self, base: Dataset, augment: VisualAugment | None, seed: int, labels: np.ndarray,
+                 tactile: TactileRedraw | None = None):
+        self.base, self.augment, self.tactile, self.seed = base, augment, tactile, int(seed)
         self.labels = np.asarray(labels, dtype=np.int64)
         if len(self.labels) != len(base):
             raise ValueError(f"AugmentedWindows: {len(self.labels)} labels for {len(base)} windows")
+        if tactile is not None:
+            windows, _ = _window_dataset(base, 0) if len(base) else (None, 0)
+            if windows is not None and not isinstance(windows, GSAWindowDataset):
+                raise TypeError(f"AugmentedWindows: a tactile redraw needs a GSAWindowDataset (or a Subset of one), "
+                                f"got {type(windows).__name__}")
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -283,8 +314,22 @@ class AugmentedWindows(Dataset):
 
     def __getitem__(self, k: int) -> tuple[torch.Tensor, torch.Tensor, int]:
         visual, tactile, label = self.base[k]
-        rng = np.random.default_rng([self.seed, self.epoch, int(k) % len(self)])
-        return self.augment.apply(visual, rng), tactile, label
+        k = int(k) % len(self)
+        if self.augment is not None:
+            visual = self.augment.apply(visual, np.random.default_rng([self.seed, self.epoch, k]))
+        if self.tactile is not None:
+            rng = np.random.default_rng([self.seed, self.epoch, k, 1])
+            if rng.random() < self.tactile.share:
+                windows, j = _window_dataset(self.base, k)
+                tactile = windows.redrawn_tactile(j, self.tactile, rng)
+        return visual, tactile, label
+
+
+def _window_dataset(ds: Dataset, k: int) -> tuple[Dataset, int]:
+    """The dataset holding sample ``k`` of ``ds`` and its index there (through torch Subsets)."""
+    while isinstance(ds, Subset):
+        ds, k = ds.dataset, int(ds.indices[k])
+    return ds, k
 
 
 def build_datasets(

@@ -11,6 +11,7 @@ converters write through :func:`write_case`, the loaders read through :func:`rea
 
 from __future__ import annotations
 
+import io
 import os
 import re
 from dataclasses import dataclass, field
@@ -292,6 +293,21 @@ def write_image(path: Path, frame: np.ndarray, quality: int = 95) -> None:
     must carry the same artefacts to look like the real one."""
     frame = np.ascontiguousarray(frame, dtype=np.uint8)
     Image.fromarray(frame, "RGB").save(path, "JPEG", quality=quality, subsampling=2)
+
+
+def encode_jpeg(frame: np.ndarray, quality: int = 95) -> bytes:
+    """The frame's JPEG bytes as the dataset stores them (:func:`write_image`)."""
+    buf = io.BytesIO()
+    write_image(buf, frame, quality=quality)
+    return buf.getvalue()
+
+
+def jpeg_roundtrip(frame: np.ndarray, quality: int | None) -> np.ndarray:
+    """The frame as the dataset stores it: through :func:`write_image`'s JPEG and back (None: as is)."""
+    if quality is None:
+        return frame
+    with Image.open(io.BytesIO(encode_jpeg(frame, quality))) as im:
+        return np.asarray(im.convert("RGB"))
 
 
 def write_case(

@@ -46,6 +46,23 @@ class CaseSource(Protocol):
     def all_frames(self) -> tuple[np.ndarray, np.ndarray]: ...  # every frame, channel-first
 
 
+TACTILE_FORCES = "tactile_forces.npy"  # a generated case's true taxel forces, one [4, 4, 3] per tactile frame
+
+
+def load_tactile_forces(ref: CaseRef, count: int) -> np.ndarray:
+    """A generated case's true taxel forces (float32 [count, 4, 4, 3], N; memory-mapped), for
+    re-encoding its tactile stream (``sim.sensors.PadRedraw``); recorded cases have none."""
+    path = ref.path / TACTILE_FORCES
+    if not path.is_file():
+        raise DataFormatError(path, "missing: the true taxel forces exist only for cases made by `graspstate simulate`, "
+                              "and re-encoding the tactile stream (tactile_redraw) needs them")
+    forces = np.load(path, mmap_mode="r", allow_pickle=False)
+    if forces.shape != (count, *TAXEL_GRID, 3):
+        raise DataFormatError(path, f"shape {forces.shape}, expected ({count}, {TAXEL_GRID[0]}, {TAXEL_GRID[1]}, 3): "
+                              "one [4, 4, 3] force array per tactile frame")
+    return forces
+
+
 def channel_first(frames: np.ndarray) -> np.ndarray:
     """``[k, H, W, 3]`` → contiguous ``[3, k, H, W]``."""
     return np.ascontiguousarray(np.moveaxis(frames, -1, 0))
@@ -79,6 +96,7 @@ class JpgCase:
         self.ref, self.image_size = ref, image_size
         self._visual_files = [ref.path / VISUAL_DIR / f"{i}.jpg" for i in range(check.visual.count)]
         self._tactile_frames: np.ndarray | None = None
+        self._forces: np.ndarray | None = None
         self._tactile_files: list[Path] = []
         if check.tactile_source == "csv":
             csv = read_tactile_csv(case_csv_path(ref.path, tactile_csv))
@@ -99,6 +117,11 @@ class JpgCase:
 
     def all_frames(self) -> tuple[np.ndarray, np.ndarray]:
         return (self.visual(np.arange(len(self.visual_times))), self.tactile(np.arange(len(self.tactile_times))))
+
+    def tactile_forces(self) -> np.ndarray:
+        if self._forces is None:
+            self._forces = load_tactile_forces(self.ref, len(self.tactile_times))
+        return self._forces
 
 
 def is_tactile_only(ref: CaseRef) -> bool:

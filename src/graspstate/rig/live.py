@@ -34,10 +34,11 @@ import numpy as np
 from graspstate import atomic
 from graspstate.control.assessor import GraspStateAssessor
 from graspstate.control.experiments import (
-    DEFAULT_CONTROLLERS, STARTS, ExperimentConfig, TrialTrace, jpeg_roundtrip, plot_traces, run_assessor, session_seed,
+    DEFAULT_CONTROLLERS, STARTS, ExperimentConfig, TrialTrace, plot_traces, run_assessor, session_seed,
     summarise, summary_markdown,
 )
 from graspstate.control.policies import Controller
+from graspstate.data.layout import jpeg_roundtrip
 from graspstate.domain import GripperLimits
 from graspstate.hardware.transport import RigError
 from graspstate.rig.config import RigConfig

@@ -39,7 +39,7 @@ import yaml
 from graspstate import atomic
 from graspstate.domain import GripperCommand, counts_to_pixels
 from graspstate.hardware import rg2
-from graspstate.control.experiments import encode_jpeg
+from graspstate.data.layout import encode_jpeg
 from graspstate.rig.twin_servers import LineServer, MjpegServer, ModbusServer, XelaServer
 
 

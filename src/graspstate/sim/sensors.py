@@ -30,7 +30,8 @@ from __future__ import annotations
 import os
 import threading
 import sys
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -344,6 +345,76 @@ def _overlap(centres: np.ndarray, pitch: float, lo: float, hi: float) -> np.ndar
 def tactile_to_image(reading: np.ndarray) -> np.ndarray:
     """Pad readings [..., 4, 4, 3] in counts -> the GSA tactile pixels (uint8, R, G, B = x, y, z)."""
     return counts_to_pixels(reading)
+
+
+# Frames rendered before a redrawn window, so that the elastomer's lag starts from the felt load
+# (12 frames at ~66 Hz: 0.18 s, six time constants).
+REDRAW_HISTORY_FRAMES = 12
+
+
+@dataclass(frozen=True)
+class PadRedraw:
+    """Training-time augmentation: a window's tactile frames encoded again from the simulator's true
+    taxel forces (``tactile_forces.npy`` of a generated case) by a freshly drawn pad.
+
+    A generated case carries one pad draw (trial gain, per-taxel gains and y/z ratios, dead
+    channels, noise); a model trained on 13 x 24 of them learns some draws' patterns and misses
+    a crush read through another (docs/control.md, "One draw per seed"). Redrawing the pad for a
+    ``share`` of the training windows shows every window through many draws, so the label can only
+    be learnt from what the forces say. The stored forces already carry the trial's contact (tilt,
+    coverage); the elastomer's lag, creep, noise, clipping and the dataset's 4:2:0 JPEG are applied
+    as the simulator applies them (creep counted from the first rendered frame). ``model`` must be
+    the sensor model the dataset was generated with (the fitted one by default).
+    """
+
+    share: float = 1.0
+    model: TactileSensorModel | None = None  # None: TactileSensorModel.fitted()
+    jpeg_quality: int | None = 95
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.share <= 1.0:
+            raise ValueError(f"PadRedraw.share={self.share!r}: expected a share in [0, 1]")
+
+    @property
+    def history_frames(self) -> int:
+        return REDRAW_HISTORY_FRAMES
+
+    @classmethod
+    def for_dataset(cls, root, share: float) -> "PadRedraw":
+        """The redraw for a generated dataset under ``root``: its manifest's sensor model (the
+        ``tactile_*`` fields of the trial config it was generated with)."""
+        from graspstate.data.layout import DataFormatError
+        from graspstate.data.manifest import MANIFEST_JSON, read_manifest
+
+        doc = read_manifest(root)
+        if doc is None:
+            raise DataFormatError(Path(root) / MANIFEST_JSON, "missing: a tactile redraw needs a dataset made by "
+                                  "`graspstate simulate` (its manifest names the sensor model, its cases hold the "
+                                  "true taxel forces)")
+        trial = doc.get("settings", {}).get("trial_config", {})
+        names = {f.name for f in fields(TactileSensorModel)}
+        given = {k[len("tactile_"):]: v for k, v in trial.items() if k.startswith("tactile_") and k[len("tactile_"):] in names}
+        return cls(share=share, model=replace(TactileSensorModel.fitted(), **given))  # unnamed fields: the fit's
+
+    def render(self, forces: np.ndarray, times_ms: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """True forces [n, 4, 4, 3] (N) at ``times_ms`` [n] -> tactile pixels uint8 [n, 4, 4, 3] as stored."""
+        forces = np.asarray(forces, np.float64)
+        if forces.ndim != 4 or forces.shape[1:] != (TAXEL_ROWS, TAXEL_COLS, 3) or len(times_ms) != len(forces):
+            raise ValueError(f"PadRedraw.render: expected forces [n, 4, 4, 3] with n time stamps, got "
+                             f"{forces.shape} and {len(times_ms)}")
+        pad = _SensorInstance(self.model or TactileSensorModel.fitted(), rng)
+        counts = np.empty(forces.shape, np.float64)
+        felt, prev = forces[0], float(times_ms[0])
+        for i, (f, t) in enumerate(zip(forces, times_ms)):
+            felt = elastomer_follow(felt, f, (float(t) - prev) / 1000.0) if i else f
+            prev = float(t)
+            counts[i] = pad.apply(felt, prev / 1000.0)
+        pixels = tactile_to_image(counts.astype(np.float32))
+        if self.jpeg_quality is not None:
+            from graspstate.data.layout import jpeg_roundtrip
+
+            pixels = np.stack([jpeg_roundtrip(frame, self.jpeg_quality) for frame in pixels])
+        return pixels
 
 
 # ---------------------------------------------------------------- offscreen camera

@@ -77,6 +77,9 @@ class TrainConfig(Config):
     data_fraction: float = option(1.0, "fraction of each split's windows used (stratified by class)", gt=0, max=1)
     augment: dict[str, float] | None = option(
         None, "training-time visual jitter: VisualAugment fields, {} or true for its defaults; null or false: off")
+    tactile_redraw: float = option(
+        0.0, "share of training windows whose tactile frames are encoded again from the case's true taxel forces "
+        "by a freshly drawn simulated pad (generated datasets only; sim.sensors.PadRedraw, docs/training.md)", min=0, max=1)
     tactile_norm: str = option("global", "tactile input normalisation: global (the training split's per-axis "
                                "mean/std) or window (each window divided by its own load level; "
                                "docs/training.md)", choices=TACTILE_NORMS)

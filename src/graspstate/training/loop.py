@@ -28,9 +28,10 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler, Sampler
 from tqdm.auto import tqdm
 
 from graspstate import atomic
-from graspstate.data.dataset import AugmentedWindows
+from graspstate.data.dataset import AugmentedWindows, TactileRedraw
 from graspstate.domain import LABELS
 from graspstate.models.checkpoint import load_model
+from graspstate.config import ConfigError
 from graspstate.errors import UserError
 from graspstate.models.blocks import xavier_init  # the paper's init: Xavier-uniform weights, zero biases
 from graspstate.runs import BEST_DIR, CHECKPOINT_DIR, CONFIG_FILE, LAST_FILE, RESULT_FILE
@@ -320,17 +321,24 @@ class Trainer:
 
     def __init__(self, config: TrainConfig, out: Path | str, data: RunData,
                  model_factory: Callable[[TrainConfig], nn.Module], *, resume: bool = False,
-                 progress: bool = True, tensorboard_factory=default_tensorboard_factory):
+                 progress: bool = True, tensorboard_factory=default_tensorboard_factory,
+                 tactile_redraw: Callable[[Any, float], TactileRedraw] | None = None):
         self.config, self.out, self.data = config, Path(out), data
         self.device = resolve_device(config.device, local_rank_from_env())
         self.ctx: DistContext = init_distributed(self.device)
         self.progress = progress and self.ctx.is_main
         self.amp = config.amp and self.device.type == "cuda"
         check_run_data(data)
-        augment = config.visual_augment()
-        if augment is not None:  # the training split only: validation and test stay as recorded
+        augment, redraw = config.visual_augment(), None
+        if config.tactile_redraw > 0:  # the simulator's pad model, handed in from above (training never imports sim)
+            if tactile_redraw is None:
+                raise ConfigError("tactile_redraw: re-encoding the tactile stream needs the simulator's pad model; pass "
+                                  "tactile_redraw=graspstate.sim.sensors.PadRedraw.for_dataset to train() "
+                                  "(`graspstate train` and the demo do)")
+            redraw = tactile_redraw(config.data, config.tactile_redraw)
+        if augment is not None or redraw is not None:  # the training split only: validation and test stay as recorded
             self.data = data = replace(data, train=AugmentedWindows(data.train, augment, config.seed,
-                                                                   dataset_labels(data.train)))
+                                                                   dataset_labels(data.train), tactile=redraw))
         seed_everything(config.seed)
         self.model = model_factory(config)
         if config.init == "xavier":
