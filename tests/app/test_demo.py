@@ -14,7 +14,7 @@ from tests.conftest import shared_dir
 
 TINY = dict(train_objects=2, val_objects=1, held_out=("tofu_box",), trials_per_object=3, image_size=16, workers=1,
             trial={"lift_mm": 10.0, "hold_s": 0.05}, model_width=4, epochs=1, batch_size=32,
-            controllers=("paper-corrected",), starts=("excessive",), loop_draws=1, progress=False)
+            controllers=("paper-corrected",), starts=("excessive",), loop_draws=1, tactile_redraw=0.5, progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -78,6 +78,8 @@ def test_demo_trains_with_augmentation_and_its_model_options(demo):
         assert saved["augment"] == {} and saved["model_config"]["modality_dropout"] == 0.4, run.name
         assert saved["start_offset"] == 2, run.name  # lift at 0.45 s (frame 13.5 -> 14), recording from frame 12
         assert saved["tactile_norm"] == "global", run.name
+        # the pad redraw reaches the variants that read the tactile stream (the experts are assembled, not trained)
+        assert saved["tactile_redraw"] == (0.5 if "_tactile-" in run.name else 0.0), run.name
 
 
 def test_window_start_offset_is_the_first_lift_frame_unless_given():

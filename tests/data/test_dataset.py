@@ -274,10 +274,11 @@ class _ScaledRedraw:
     def __init__(self, share: float, history_frames: int = 3):
         self.share, self.history_frames, self.calls = share, history_frames, []
 
-    def render(self, forces, times_ms, rng):
+    def render(self, forces, times_ms, rng, keep=None):
         self.calls.append((len(forces), float(times_ms[0])))
         px = np.clip(10 * np.asarray(forces)[..., 2:3] + rng.integers(0, 5), 0, 255)
-        return np.repeat(px, 3, axis=-1).astype(np.uint8)
+        px = np.repeat(px, 3, axis=-1).astype(np.uint8)
+        return px if keep is None else px[keep]
 
 
 def _with_forces(root, objects=("a", "b")):

@@ -223,3 +223,14 @@ def test_pad_redraw_for_a_dataset_uses_its_manifest_sensor_model(tmp_path):
     redraw = PadRedraw.for_dataset(tmp_path, 0.5)
     assert redraw.share == 0.5 and redraw.model.full_x == 123.0 and redraw.model.noise_x == 0.0
     assert redraw.model.full_y == TactileSensorModel.fitted().full_y  # fields the manifest does not name: the fit's
+
+
+def test_pad_redraw_keeps_only_the_frames_asked_for(cube):
+    from graspstate.sim.sensors import PadRedraw
+    from graspstate.sim.trial import run_trial
+
+    rec = run_trial(cube, 0.0, 12.0, seed=5, image_size=8).recording
+    forces, times = rec.extras["tactile_forces"][:30], rec.tactile_times[:30]
+    keep = np.arange(18, 28)
+    full = PadRedraw().render(forces, times, np.random.default_rng(4))
+    np.testing.assert_array_equal(PadRedraw().render(forces, times, np.random.default_rng(4), keep=keep), full[keep])

@@ -200,8 +200,8 @@ class GSAWindowDataset(Dataset):
             raise DataFormatError(source.ref.path, "a tactile-only CSV case has no true taxel forces to redraw from")
         idx = self._tidx[k]
         lo, hi = max(0, int(idx.min()) - redraw.history_frames), int(idx.max()) + 1
-        frames = redraw.render(forces_of()[lo:hi], source.tactile_times[lo:hi], rng)
-        return torch.from_numpy(self._stats_or_identity.tactile_window(channel_first(frames[idx - lo])))
+        frames = redraw.render(forces_of()[lo:hi], source.tactile_times[lo:hi], rng, keep=idx - lo)
+        return torch.from_numpy(self._stats_or_identity.tactile_window(channel_first(frames)))
 
     @property
     def case_keys(self) -> list[str]:
@@ -277,7 +277,8 @@ class TactileRedraw(Protocol):
     share: float  # of the training windows redrawn
     history_frames: int  # frames rendered before a window, for the sensor's lag
 
-    def render(self, forces: np.ndarray, times_ms: np.ndarray, rng: np.random.Generator) -> np.ndarray: ...
+    def render(self, forces: np.ndarray, times_ms: np.ndarray, rng: np.random.Generator,
+               keep: np.ndarray | None = None) -> np.ndarray: ...  # uint8 [len(keep) or n, 4, 4, 3]
 
 
 class AugmentedWindows(Dataset):

@@ -396,8 +396,11 @@ class PadRedraw:
         given = {k[len("tactile_"):]: v for k, v in trial.items() if k.startswith("tactile_") and k[len("tactile_"):] in names}
         return cls(share=share, model=replace(TactileSensorModel.fitted(), **given))  # unnamed fields: the fit's
 
-    def render(self, forces: np.ndarray, times_ms: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """True forces [n, 4, 4, 3] (N) at ``times_ms`` [n] -> tactile pixels uint8 [n, 4, 4, 3] as stored."""
+    def render(self, forces: np.ndarray, times_ms: np.ndarray, rng: np.random.Generator,
+               keep: np.ndarray | None = None) -> np.ndarray:
+        """True forces [n, 4, 4, 3] (N) at ``times_ms`` [n] -> tactile pixels uint8 [n, 4, 4, 3] as stored;
+        with ``keep`` (frame indices) only those frames (the earlier ones still feed the lag; the
+        JPEG, most of the cost, is paid for the kept frames only)."""
         forces = np.asarray(forces, np.float64)
         if forces.ndim != 4 or forces.shape[1:] != (TAXEL_ROWS, TAXEL_COLS, 3) or len(times_ms) != len(forces):
             raise ValueError(f"PadRedraw.render: expected forces [n, 4, 4, 3] with n time stamps, got "
@@ -410,6 +413,8 @@ class PadRedraw:
             prev = float(t)
             counts[i] = pad.apply(felt, prev / 1000.0)
         pixels = tactile_to_image(counts.astype(np.float32))
+        if keep is not None:
+            pixels = pixels[np.asarray(keep)]
         if self.jpeg_quality is not None:
             from graspstate.data.layout import jpeg_roundtrip
 
