@@ -38,3 +38,11 @@ def test_missing_data_root_and_unknown_model(tmp_path, capsys):
     assert main(["sweep", "--table", "length", "--data", str(tmp_path), "--out", str(tmp_path / "s"),
                  "--scale", "fast"]) == 2
     assert "--scale: cannot read 'fast'" in capsys.readouterr().err
+
+
+def test_tactile_redraw_flag_hands_the_simulated_pad_in(tiny_root, tmp_path, capsys):
+    # a recorded-style dataset has no manifest: the simulator's pad (handed in by the CLI) names it
+    code = main(["train", "--data", str(tiny_root), "--model", "compact_c3d", "--out", str(tmp_path / "run"),
+                 "--epochs", "1", "--image-size", "16", "--tactile-redraw", "0.5", "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and "manifest.json" in err and "graspstate simulate" in err and "Traceback" not in err
