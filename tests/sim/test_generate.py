@@ -286,3 +286,17 @@ def test_appropriate_presets_sit_near_the_least_holding_force(catalogue):
     assert forced and min(forced) >= 3 and max(forced) <= 6  # 3.45-6.0 N, rounded to whole newtons
     share = sum(p.mechanism == "width" for p in plans) / len(plans)
     assert 0.05 < share < 0.3, share
+
+
+def test_a_worker_that_dies_is_reported_not_waited_for_forever():
+    """A worker killed mid-trial (out of memory, a signal) ends the run with an error naming the
+    stage; a multiprocessing.Pool would replace the worker and wait for its lost trial forever."""
+    import subprocess
+    import sys
+
+    code = ("import os\nfrom graspstate.sim.generate import WorkerDied, _pool_map\n"
+            "try:\n    list(_pool_map(os._exit, [3, 3, 3], 2, 'simulate', False))\n"
+            "except WorkerDied as exc:\n    print('reported:', exc)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "reported: simulate: a worker process died" in out.stdout and "resumes" in out.stdout

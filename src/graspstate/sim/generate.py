@@ -33,6 +33,8 @@ import os
 import shutil
 import tempfile
 import zlib
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -308,15 +310,27 @@ def _pool_map(fn, jobs: list, workers: int, desc: str, progress: bool, opts: Gen
                 bar.update()
             return
         # forkserver: workers fork from a clean server process that has imported the simulator once,
-        # so they start fast and inherit no OpenGL context from this process
+        # so they start fast and inherit no OpenGL context from this process. An executor, not a
+        # Pool: a Pool replaces a worker that dies and waits for its lost trial forever; the
+        # executor reports it (BrokenProcessPool).
         ctx = mp.get_context("forkserver")
         ctx.set_forkserver_preload(["graspstate.sim.generate"])
-        with ctx.Pool(min(workers, len(jobs))) as pool:
-            for result in pool.imap_unordered(fn, jobs):
-                yield result
+        pool = ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx)
+        try:
+            for future in as_completed([pool.submit(fn, job) for job in jobs]):
+                yield future.result()
                 bar.update()
+        except BrokenProcessPool as exc:
+            raise WorkerDied(f"{desc}: a worker process died ({exc}); the trials finished so far are on disk, "
+                             "and the same command resumes from them") from None
+        finally:
+            pool.shutdown(wait=False, cancel_futures=True)  # an error or an early stop leaves no queued trial
     finally:
         bar.close()
+
+
+class WorkerDied(RuntimeError):
+    """A simulator worker process ended without returning its trial (killed, out of memory, crashed)."""
 
 
 def calibrate_objects(root: Path, specs: list[ObjectSpec], opts: GenerateOptions, config: TrialConfig) -> dict[str, Calibration]:
