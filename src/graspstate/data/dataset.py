@@ -300,11 +300,9 @@ class AugmentedWindows(Dataset):
         self.labels = np.asarray(labels, dtype=np.int64)
         if len(self.labels) != len(base):
             raise ValueError(f"AugmentedWindows: {len(self.labels)} labels for {len(base)} windows")
-        if tactile is not None:
-            windows, _ = _window_dataset(base, 0) if len(base) else (None, 0)
-            if windows is not None and not isinstance(windows, GSAWindowDataset):
-                raise TypeError(f"AugmentedWindows: a tactile redraw needs a GSAWindowDataset (or a Subset of one), "
-                                f"got {type(windows).__name__}")
+        if tactile is not None and len(base) and not isinstance(windows := _window_dataset(base, 0)[0], GSAWindowDataset):
+            raise TypeError(f"AugmentedWindows: a tactile redraw needs a GSAWindowDataset (or a Subset of one), "
+                            f"got {type(windows).__name__}")
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:

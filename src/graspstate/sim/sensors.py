@@ -30,7 +30,7 @@ from __future__ import annotations
 import os
 import threading
 import sys
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import mujoco
@@ -375,9 +375,7 @@ class PadRedraw:
         if not 0.0 <= self.share <= 1.0:
             raise ValueError(f"PadRedraw.share={self.share!r}: expected a share in [0, 1]")
 
-    @property
-    def history_frames(self) -> int:
-        return REDRAW_HISTORY_FRAMES
+    history_frames = REDRAW_HISTORY_FRAMES  # not a field: the lag's warm-up, the same for every redraw
 
     @classmethod
     def for_dataset(cls, root, share: float) -> "PadRedraw":
@@ -391,10 +389,10 @@ class PadRedraw:
             raise DataFormatError(Path(root) / MANIFEST_JSON, "missing: a tactile redraw needs a dataset made by "
                                   "`graspstate simulate` (its manifest names the sensor model, its cases hold the "
                                   "true taxel forces)")
-        trial = doc.get("settings", {}).get("trial_config", {})
-        names = {f.name for f in fields(TactileSensorModel)}
-        given = {k[len("tactile_"):]: v for k, v in trial.items() if k.startswith("tactile_") and k[len("tactile_"):] in names}
-        return cls(share=share, model=replace(TactileSensorModel.fitted(), **given))  # unnamed fields: the fit's
+        from graspstate.sim.trial import TrialConfig  # trial imports this module
+
+        trial = TrialConfig.from_dict(doc.get("settings", {}).get("trial_config", {}), source=str(Path(root) / MANIFEST_JSON))
+        return cls(share=share, model=trial.sensor_model())  # fields the manifest does not name: the defaults (the fit)
 
     def render(self, forces: np.ndarray, times_ms: np.ndarray, rng: np.random.Generator,
                keep: np.ndarray | None = None) -> np.ndarray:
