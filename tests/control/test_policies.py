@@ -114,6 +114,32 @@ def test_adaptive_settles_after_each_step():
         AdaptiveConfig(settle_ticks=-1)
 
 
+def test_adaptive_probes_an_appropriate_grasp_until_the_first_slip():
+    """A confirmed appropriate grasp is released by the probe step (then settled, as any release),
+    until a slip is confirmed; from then on appropriate holds, and the slip after a probe is a flip."""
+    c = create_controller("adaptive", confirm_ticks=2, settle_ticks=1, probe_width_mm=1, probe_force_n=1)
+    c.reset(60, 20)
+    assert c.probing
+    assert c.step(APPROPRIATE) == GripperCommand(60, 20)  # not yet confirmed
+    assert c.step(APPROPRIATE) == GripperCommand(61, 19)  # probe
+    assert c.step(APPROPRIATE) == GripperCommand(61, 19)  # settling
+    assert [c.step(APPROPRIATE) for _ in range(2)] == [GripperCommand(61, 19), GripperCommand(62, 18)]
+    c.step(APPROPRIATE)  # settling
+    c.step(SLIDING)
+    assert c.probing  # one sliding window is not a slip
+    assert c.step(SLIDING) == GripperCommand(61, 19)  # confirmed slip after a probe: halved step
+    assert not c.probing
+    assert [c.step(APPROPRIATE) for _ in range(4)] == [GripperCommand(61, 19)] * 4  # no more probing
+    c.reset(60, 20)  # a new trial probes again
+    assert c.probing
+    off = create_controller("adaptive", probe_width_mm=0, probe_force_n=0)
+    off.reset(60, 20)
+    assert not off.probing
+    assert [off.step(APPROPRIATE) for _ in range(5)] == [GripperCommand(60, 20)] * 5
+    with pytest.raises(ValueError, match="probe_force_n"):
+        AdaptiveConfig(probe_force_n=-1)
+
+
 def test_bad_inputs_raise_clear_errors():
     with pytest.raises(ValueError, match="unknown controller 'pid'"):
         create_controller("pid")

@@ -136,6 +136,7 @@ class TrialTrace:
     command_force_n: list[float] = field(default_factory=list)
     gap_mm: list[float] = field(default_factory=list)
     predicted: list[int] = field(default_factory=list)  # -1: no assessment this tick
+    probabilities: list[list[float] | None] = field(default_factory=list)  # the assessment's, None: no assessment
     true_state: list[int] = field(default_factory=list)
     phase: list[int] = field(default_factory=list)
     latency_ms: list[float] = field(default_factory=list)
@@ -198,6 +199,11 @@ def _torch_threads(threads: int | None):
         torch.set_num_threads(before)
 
 
+def rounded_probabilities(decision) -> list[float] | None:
+    """A decision's class probabilities for a trace (5 decimals keep the JSON small); None: no decision."""
+    return None if decision is None else [round(float(p), 5) for p in decision.probabilities]
+
+
 def run_closed_loop(spec, assessor: GraspStateAssessor, controller: Controller, start: str,
                     config: ExperimentConfig = ExperimentConfig(), trial_config=None, view=None,
                     draw: int | None = None) -> TrialTrace:
@@ -236,6 +242,7 @@ def run_closed_loop(spec, assessor: GraspStateAssessor, controller: Controller, 
             trace.command_force_n.append(command.force_n)
             trace.gap_mm.append(s.width_mm)
             trace.predicted.append(-1 if state is None else state)
+            trace.probabilities.append(rounded_probabilities(decision))
             trace.true_state.append(s.state)
             trace.phase.append(s.phase)
             trace.latency_ms.append(decision.latency_s * 1000.0 if decision else float("nan"))

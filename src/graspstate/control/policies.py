@@ -122,6 +122,12 @@ class AdaptiveConfig(Config):
     object, which no later step undoes. A tightening step is not held: a slipping object must be
     caught at once, and an overshoot into squeeze is undone by the next release (docs/control.md
     has the measurements). Excessive opens the gripper and lowers force (the corrected rule).
+
+    ``probe_width_mm`` / ``probe_force_n`` (0: off): until the first confirmed slip of a trial, a
+    grasp confirmed appropriate is released by this much (grip-force minimisation: a squeeze the
+    model cannot tell from an appropriate grasp is still undone, and the first slip stops the
+    probing, after which the slip is caught as usual). A probe is a release: it is followed by
+    ``settle_ticks``, and a slip after it counts as a flip (steps shrink).
     """
 
     width_step_mm: float = option(2.0, "initial width step (mm)", gt=0)
@@ -132,6 +138,9 @@ class AdaptiveConfig(Config):
     confirm_ticks: int = option(2, "consecutive ticks a state must be assessed before acting", min=1)
     settle_ticks: int = option(3, "camera ticks held after each release step, while the window catches up with it",
                                min=0)
+    probe_width_mm: float = option(1.0, "release (mm) on a confirmed appropriate grasp until the first slip; 0: no probing",
+                                   min=0)
+    probe_force_n: float = option(1.0, "force released (N) with each probe; 0 with probe_width_mm 0: no probing", min=0)
 
 
 class AdaptiveController(Controller):
@@ -147,10 +156,11 @@ class AdaptiveController(Controller):
         self._run_length = 0
         self._last_acted: int | None = None
         self._settling = 0
+        self._slipped = False
 
     def reset(self, width_mm: float, force_n: float) -> GripperCommand:
         self._scale, self._run_state, self._run_length, self._last_acted = 1.0, None, 0, None
-        self._settling = 0
+        self._settling, self._slipped = 0, False
         return super().reset(width_mm, force_n)
 
     def step(self, state: int | None) -> GripperCommand:
@@ -166,6 +176,12 @@ class AdaptiveController(Controller):
         return after
 
     @property
+    def probing(self) -> bool:
+        """Whether a confirmed appropriate grasp is still probed: probing on and no confirmed slip yet."""
+        c = self.config
+        return (c.probe_width_mm > 0 or c.probe_force_n > 0) and not self._slipped
+
+    @property
     def width_step_mm(self) -> float:
         return max(self.config.width_step_mm * self._scale, self.config.min_width_step_mm)
 
@@ -176,7 +192,13 @@ class AdaptiveController(Controller):
     def _delta(self, state: int) -> tuple[float, float]:
         self._run_length = self._run_length + 1 if state == self._run_state else 1
         self._run_state = state
-        if state == APPROPRIATE or self._run_length < self.config.confirm_ticks:
+        confirmed = self._run_length >= self.config.confirm_ticks
+        self._slipped = self._slipped or (state == SLIDING and confirmed)
+        if state == APPROPRIATE and confirmed and self.probing:
+            self._run_length = 0  # the next probe needs a fresh confirmation, after the settling
+            self._last_acted = EXCESSIVE  # a probe is a release
+            return self.config.probe_width_mm, -self.config.probe_force_n
+        if state == APPROPRIATE or not confirmed:
             return 0.0, 0.0
         if self._last_acted is not None and self._last_acted != state:
             self._scale *= self.config.shrink  # sliding <-> excessive: the grasp is bracketed

@@ -34,8 +34,8 @@ import numpy as np
 from graspstate import atomic
 from graspstate.control.assessor import GraspStateAssessor
 from graspstate.control.experiments import (
-    DEFAULT_CONTROLLERS, STARTS, ExperimentConfig, TrialTrace, plot_traces, run_assessor, session_seed,
-    summarise, summary_markdown,
+    DEFAULT_CONTROLLERS, STARTS, ExperimentConfig, TrialTrace, plot_traces, rounded_probabilities, run_assessor,
+    session_seed, summarise, summary_markdown,
 )
 from graspstate.control.policies import Controller
 from graspstate.data.layout import jpeg_roundtrip
@@ -155,6 +155,7 @@ def run_trial(rig: Rig, assessor: GraspStateAssessor | None, controller: Control
             trace.command_force_n.append(command.force_n)
             trace.gap_mm.append(gap)
             trace.predicted.append(-1 if decision is None or stale else decision.state)
+            trace.probabilities.append(None if stale else rounded_probabilities(decision))
             trace.latency_ms.append(decision.latency_s * 1000.0 if decision else float("nan"))
             extras["ticks"].append(n)
             extras["status"].append("stale" if stale else assessor.status if assessor is not None else "recording")
