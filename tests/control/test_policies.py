@@ -132,6 +132,10 @@ def test_adaptive_probes_an_appropriate_grasp_until_the_first_slip():
     assert [c.step(APPROPRIATE) for _ in range(4)] == [GripperCommand(61, 19)] * 4  # no more probing
     c.reset(60, 20)  # a new trial probes again
     assert c.probing
+    few = create_controller("adaptive", confirm_ticks=1, settle_ticks=0, probe_max=2)
+    few.reset(60, 20)
+    assert [few.step(APPROPRIATE).width_mm for _ in range(4)] == [61, 62, 62, 62]  # at most probe_max probes
+    assert not few.probing
     off = create_controller("adaptive", probe_width_mm=0, probe_force_n=0)
     off.reset(60, 20)
     assert not off.probing

@@ -126,8 +126,10 @@ class AdaptiveConfig(Config):
     ``probe_width_mm`` / ``probe_force_n`` (0: off): until the first confirmed slip of a trial, a
     grasp confirmed appropriate is released by this much (grip-force minimisation: a squeeze the
     model cannot tell from an appropriate grasp is still undone, and the first slip stops the
-    probing, after which the slip is caught as usual). A probe is a release: it is followed by
-    ``settle_ticks``, and a slip after it counts as a flip (steps shrink).
+    probing, after which the slip is caught as usual), at most ``probe_max`` times a trial: each
+    probe opens the grip, and the simulator's lift is short, so an unbounded search scores well
+    there and drops objects in a longer hold (docs/control.md, "Probing an appropriate grasp").
+    A probe is a release: it is followed by ``settle_ticks``, and a slip after it counts as a flip.
     """
 
     width_step_mm: float = option(2.0, "initial width step (mm)", gt=0)
@@ -141,6 +143,8 @@ class AdaptiveConfig(Config):
     probe_width_mm: float = option(1.0, "release (mm) on a confirmed appropriate grasp until the first slip; 0: no probing",
                                    min=0)
     probe_force_n: float = option(1.0, "force released (N) with each probe; 0 with probe_width_mm 0: no probing", min=0)
+    probe_max: int = option(6, "most probes per trial (each opens the grip further: an unbounded search ends in a slip "
+                               "that a long hold may not catch)", min=0)
 
 
 class AdaptiveController(Controller):
@@ -157,10 +161,11 @@ class AdaptiveController(Controller):
         self._last_acted: int | None = None
         self._settling = 0
         self._slipped = False
+        self._probes = 0
 
     def reset(self, width_mm: float, force_n: float) -> GripperCommand:
         self._scale, self._run_state, self._run_length, self._last_acted = 1.0, None, 0, None
-        self._settling, self._slipped = 0, False
+        self._settling, self._slipped, self._probes = 0, False, 0
         return super().reset(width_mm, force_n)
 
     def step(self, state: int | None) -> GripperCommand:
@@ -179,7 +184,7 @@ class AdaptiveController(Controller):
     def probing(self) -> bool:
         """Whether a confirmed appropriate grasp is still probed: probing on and no confirmed slip yet."""
         c = self.config
-        return (c.probe_width_mm > 0 or c.probe_force_n > 0) and not self._slipped
+        return (c.probe_width_mm > 0 or c.probe_force_n > 0) and not self._slipped and self._probes < c.probe_max
 
     @property
     def width_step_mm(self) -> float:
@@ -197,6 +202,7 @@ class AdaptiveController(Controller):
         if state == APPROPRIATE and confirmed and self.probing:
             self._run_length = 0  # the next probe needs a fresh confirmation, after the settling
             self._last_acted = EXCESSIVE  # a probe is a release
+            self._probes += 1
             return self.config.probe_width_mm, -self.config.probe_force_n
         if state == APPROPRIATE or not confirmed:
             return 0.0, 0.0
