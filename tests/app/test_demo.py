@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import re
 from pathlib import Path
 
@@ -10,6 +12,8 @@ import yaml
 
 from graspstate.cli import main
 from graspstate.app.demo import DemoConfig, choose_objects, run_demo, simulate_cached
+from graspstate.sim import camera as camera_module
+from graspstate.sim.objects import load_catalogue
 from tests.conftest import shared_dir
 
 TINY = dict(train_objects=2, val_objects=1, held_out=("tofu_box",), trials_per_object=3, image_size=16, workers=1,
@@ -93,7 +97,7 @@ def test_window_start_offset_is_the_first_lift_frame_unless_given():
             DemoConfig(start_offset=bad)
 
 
-def test_dataset_cache_key(demo):
+def test_dataset_cache_key(demo, monkeypatch):
     config, _ = demo
     objects, held = choose_objects(config)
     assert held == ["tofu_box"] and len(objects) == 3
@@ -110,6 +114,16 @@ def test_dataset_cache_key(demo):
     plain = DemoConfig(**{**config.__dict__, "trial": {**config.trial, "random_colours": 0.0}})
     assert plain.trial_config().random_colours == 0.0 and plain.trial_config().size_jitter == 0.1
     assert plain.data_key(objects, held) != config.data_key(objects, held)
+    # so are the data files the simulator reads: an edited camera.yaml or catalogue entry is another dataset
+    key = config.data_key(objects, held)
+    json.dumps(key)  # the key is hashed as JSON
+    ranges = camera_module.camera_ranges()
+    wider = dataclasses.replace(ranges, jitter={**ranges.jitter, "pitch_deg": ranges.jitter["pitch_deg"] + 4.0})
+    monkeypatch.setattr(camera_module, "_RANGES", wider)
+    assert config.data_key(objects, held) != key
+    monkeypatch.setattr(camera_module, "_RANGES", ranges)
+    assert config.data_key(objects, held) == key
+    assert key["object_specs"]["tofu_box"]["damage_limit_mm"] == load_catalogue().get("tofu_box").damage_limit_mm
 
 
 def test_control_cli_on_the_demo_run(demo, tmp_path, capsys):

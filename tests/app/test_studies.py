@@ -14,6 +14,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from graspstate.app.demo import DemoConfig  # noqa: E402
 from graspstate.app.ablation import format_ablation, run_ablation, summarise  # noqa: E402
 from graspstate.app.occlusion import occlusion_maps, run_occlusion  # noqa: E402
+from graspstate.app import view_shift as view_shift_module  # noqa: E402
 from graspstate.app.view_shift import format_view_shift, run_view_shift  # noqa: E402
 from graspstate.sim.camera import load_camera_ranges  # noqa: E402
 from tests.app.test_demo import TINY  # noqa: E402
@@ -46,6 +47,20 @@ def test_view_shift_scores_every_view_on_the_same_trials(view_shift):
     assert len(sets) == 2 and len({tuple(c) for c in sets.values()}) == 1
     pitches = sorted(sets)
     assert pitches[1] - pitches[0] == pytest.approx(8.0)
+
+
+def test_view_shift_cli_sets_the_randomised_regimes_jitter(monkeypatch, tmp_path):
+    seen = {}
+
+    def fake(base, out, modalities, regimes):
+        seen.update(regimes)
+        return {"held_out": ["x"], "views": {"nominal": {}}, "f1": {}, "seed": base.seed}
+
+    monkeypatch.setattr(view_shift_module, "run_view_shift", fake)
+    assert view_shift_module.main(["--jitter", "1.5", "--out", str(tmp_path)]) == 0
+    assert seen == {"fixed view": 0.0, "randomised view": 1.5}
+    with pytest.raises(SystemExit):
+        view_shift_module.main(["--jitter", "0"])
 
 
 def test_view_shift_table_reports_the_gap_to_nominal():

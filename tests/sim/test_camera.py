@@ -54,8 +54,10 @@ def test_view_jitter_stays_in_the_documented_ranges_and_shifts_add():
     assert (shifted.pitch_deg, shifted.x_mm) == (nominal[3] - 10.0, nominal[0] + 5.0)
     with pytest.raises(ValueError, match="pitch"):
         TrialConfig(camera_pitch_deg=-70.0)
+    wide = np.stack([draw_look(TrialConfig(view_jitter=1.5), seed).pose.as_row() for seed in range(40)])
+    assert np.all(np.abs(wide - nominal) <= 1.5 * half + 1e-9) and np.any(np.abs(wide - nominal) > half)
     with pytest.raises(ValueError, match="view_jitter"):
-        TrialConfig(view_jitter=1.5)
+        TrialConfig(view_jitter=2.5)
     with pytest.raises(ValueError, match="scene_randomisation"):
         TrialConfig(scene_randomisation=-0.1)
 

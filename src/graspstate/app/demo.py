@@ -33,6 +33,7 @@ from graspstate.control.experiments import DEFAULT_CONTROLLERS, STARTS, Experime
 from graspstate.control.policies import list_controllers
 from graspstate.domain import MODALITIES
 from graspstate.runs import load_run
+from graspstate.sim.camera import camera_ranges
 from graspstate.sim.generate import GenerateOptions, simulate
 from graspstate.sim.objects import load_catalogue
 from graspstate.sim.sensors import PadRedraw
@@ -162,8 +163,13 @@ class DemoConfig(Config):
         """Everything that decides the simulated dataset (its cache key)."""
         # the whole trial config (not only the overrides): a change of the simulator's defaults,
         # e.g. its tactile sensor model, must not reuse a dataset made with the old ones
-        return {"objects": objects, "held_out": held_out, "trials_per_object": self.trials_per_object,
-                "image_size": self.image_size, "trial": asdict(self.trial_config()), "seed": self.seed}
+        # and the data files the simulator reads: the objects' catalogue entries and camera.yaml's ranges
+        catalogue = load_catalogue()
+        key = {"objects": objects, "held_out": held_out, "trials_per_object": self.trials_per_object,
+                "image_size": self.image_size, "trial": asdict(self.trial_config()), "seed": self.seed,
+                "object_specs": {name: asdict(catalogue.get(name)) for name in objects},
+                "camera": asdict(camera_ranges())}
+        return json.loads(json.dumps(key))  # as the stamp stores it (tuples as lists), so the two compare equal
 
 
 class _Stages:

@@ -95,10 +95,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", default="runs/view-shift")
     parser.add_argument("--seed", type=int)
     parser.add_argument("--modalities", nargs="+", default=["visual", "fusion"])
+    parser.add_argument("--jitter", type=float, default=REGIMES["randomised view"],
+                        help="the randomised regime's view_jitter (1: camera.yaml's ranges; 1.5: half as wide again, "
+                             "so the shifted views lie inside the training views)")
     args = parser.parse_args(argv)
+    if not args.jitter > 0:
+        parser.error(f"--jitter must be > 0, got {args.jitter}")
     overrides = {"progress": False, **({"seed": args.seed} if args.seed is not None else {})}
     base = DemoConfig.from_yaml(args.config, **overrides) if args.config else DemoConfig(**overrides)
-    result = run_view_shift(base, args.out, args.modalities)
+    result = run_view_shift(base, args.out, args.modalities, regimes={**REGIMES, "randomised view": args.jitter})
     print(format_view_shift(result))
     return 0
 

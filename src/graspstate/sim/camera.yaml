@@ -6,7 +6,7 @@
 # (origin: the pad centres' midpoint; x the grasp axis, z up), so it moves with the gripper.
 #
 # Nominal pose: every trial uses it when TrialConfig.view_jitter is 0. A fixed shifted view adds
-# TrialConfig.camera_{dx,dy,dz}_mm / camera_{pitch,roll,fov}_deg; view_jitter = s draws, per trial,
+# TrialConfig.camera_{dx,dy,dz}_mm / camera_{pitch,roll,fov}_deg; view_jitter = s (0-2) draws, per trial,
 # a uniform offset in +- s x each range below (s = 1: the full ranges). Each drawn pose is written
 # in the case's camera_pose.npy (columns: x_mm, y_mm, z_mm, pitch_deg, roll_deg, fovy_deg).
 # (Session 5: lowered and tilted from [0, -45, 115] mm, 68 deg, 58 deg, so the fingertips and the

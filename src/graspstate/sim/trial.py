@@ -34,6 +34,7 @@ SIGNED_FIELDS = frozenset({"camera_dx_mm", "camera_dy_mm", "camera_dz_mm", "came
                            "camera_fov_deg"})
 PHASES = ("approach", "close", "lift", "hold")
 # Columns of ``state_per_visual_frame`` (one row per visual frame) and of SessionState.as_row().
+MAX_VIEW_JITTER = 2.0  # view_jitter above 1 trains on views wider than the ranges the shifts are tested at
 _SENSOR = TactileSensorModel.fitted()  # the defaults of the tactile_* fields below
 _CLOCK = load_fit()["clock"]
 STATE_COLUMNS = (
@@ -114,7 +115,7 @@ class TrialConfig(Config):
     # drawn from a stream of their own, so they never change a trial's physics or tactile readings
     photo_textures: float = 0.0  # chance of a procedural photo-like object texture instead of the checker
     scene_randomisation: float = 0.0  # share of camera.yaml's lighting/exposure/clutter/table ranges
-    view_jitter: float = 0.0  # share of camera.yaml's per-trial camera pose jitter ranges
+    view_jitter: float = 0.0  # scale of camera.yaml's per-trial camera pose jitter ranges (> 1: wider still)
     camera_dx_mm: float = 0.0  # a fixed shift of the camera from its nominal pose (signed)
     camera_dy_mm: float = 0.0
     camera_dz_mm: float = 0.0
@@ -129,9 +130,12 @@ class TrialConfig(Config):
             if not isinstance(value, (int, float)) or not np.isfinite(value) or not low_ok:
                 raise ValueError(f"TrialConfig.{f.name}={value!r}: expected a finite number"
                                  + ("" if f.name in SIGNED_FIELDS else " >= 0"))
-        for name in ("photo_textures", "scene_randomisation", "view_jitter"):
+        for name in ("photo_textures", "scene_randomisation"):
             if getattr(self, name) > 1:
                 raise ValueError(f"TrialConfig.{name}={getattr(self, name)!r}: expected a share in [0, 1]")
+        if self.view_jitter > MAX_VIEW_JITTER:
+            raise ValueError(f"TrialConfig.view_jitter={self.view_jitter!r}: expected a scale of camera.yaml's "
+                             f"jitter ranges in [0, {MAX_VIEW_JITTER:g}]")
         try:
             check_view(self)
         except ValueError as exc:
