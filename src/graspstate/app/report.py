@@ -176,8 +176,9 @@ def _control_section(batch: dict, out: Path) -> list[str]:
              "It assesses every camera tick; the controller adjusts width and force at once. *hold* = "
              "without adjustment. *paper* is the rule as printed (excessive -> w+1, f+1: raises force on a "
              "crushing grasp), *paper-corrected* lowers force instead (w+1, f-1), *adaptive* halves its steps "
-             "on every sliding/excessive flip, acts only on a state seen on two consecutive ticks and respects "
-             "the gripper's limits.", "",
+             "on every sliding/excessive flip, acts only on a state seen on two consecutive ticks, holds after "
+             "each release, probes a grasp read as appropriate (releases it a little, at most a few times, "
+             "until the first slip) and respects the gripper's limits.", "",
              "Success (at the end of the trial): the object is carried, not slipping, and squeezed no more than "
              "its damage limit. Clean: the physics label of the whole trial is appropriate (never slipped, never "
              "crushed). Time to appropriate: from the first tick until the true state is appropriate for good. "
