@@ -50,9 +50,10 @@ def run_view_shift(base: DemoConfig, out: Path | str, modalities: Sequence[str] 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     objects, held = choose_objects(base)
+    # every regime's config first: a bad one (e.g. view_jitter out of range) fails before any training
+    configs = {name: _regime_config(base, out, name, jitter, modalities) for name, jitter in regimes.items()}
     runs: dict[str, dict[str, str]] = {}
-    for name, jitter in regimes.items():
-        cfg = _regime_config(base, out, name, jitter, modalities)
+    for name, cfg in configs.items():
         data, _ = simulate_cached(cfg, objects, held)
         trained: dict = {}
         runs[name] = {m: train_variant(cfg, data, held, m, trained)["run"] for m in modalities}

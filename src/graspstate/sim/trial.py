@@ -33,8 +33,8 @@ from graspstate.sim.sensors import TactileSensorModel, TaxelPad, WristCamera, ta
 SIGNED_FIELDS = frozenset({"camera_dx_mm", "camera_dy_mm", "camera_dz_mm", "camera_pitch_deg", "camera_roll_deg",
                            "camera_fov_deg"})
 PHASES = ("approach", "close", "lift", "hold")
-# Columns of ``state_per_visual_frame`` (one row per visual frame) and of SessionState.as_row().
 MAX_VIEW_JITTER = 2.0  # view_jitter above 1 trains on views wider than the ranges the shifts are tested at
+# Columns of ``state_per_visual_frame`` (one row per visual frame) and of SessionState.as_row().
 _SENSOR = TactileSensorModel.fitted()  # the defaults of the tactile_* fields below
 _CLOCK = load_fit()["clock"]
 STATE_COLUMNS = (
