@@ -19,7 +19,7 @@ import torch
 
 from graspstate.control.assessor import AssessorConfig, GraspStateAssessor
 from graspstate.control.experiments import ExperimentConfig, run_closed_loop
-from graspstate.control.policies import create_controller
+from graspstate.control.policies import Controller, create_controller
 from graspstate.data.dataset import GSAWindowDataset
 from graspstate.data.layout import write_case
 from graspstate.data.windows import WindowSpec
@@ -71,12 +71,13 @@ def test_closed_loop_session_gives_the_model_the_generated_cases_windows(tmp_pat
         assert label == 2
 
 
-class _OneChange:
+class _OneChange(Controller):
     """A controller that tightens the grip once, at its 12th tick, and holds otherwise."""
 
     name = "one-change"
 
     def __init__(self):
+        super().__init__()
         self.ticks = 0
 
     def reset(self, width_mm, force_n):

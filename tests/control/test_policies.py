@@ -144,6 +144,36 @@ def test_adaptive_probes_an_appropriate_grasp_until_the_first_slip():
         AdaptiveConfig(probe_force_n=-1)
 
 
+def test_a_probe_on_a_force_limited_grip_opens_from_the_measured_gap():
+    """The fingers stand wider than the command (a force-limited crush): until an excessive grasp is
+    confirmed, a probe opens past the measured gap, not the command; without a gap, or once the
+    model has confirmed a crush, or with probe_from_gap off, it opens from the command."""
+    c = create_controller("adaptive", confirm_ticks=1, settle_ticks=0, probe_width_mm=1, probe_force_n=1)
+    c.reset(33, 32)
+    c.observe_gap(43.0)
+    assert c.step(APPROPRIATE) == GripperCommand(44, 31)  # past the fingers, not 34 mm
+    c.observe_gap(43.5)  # the command is now the wider: a plain 1 mm probe
+    assert c.step(APPROPRIATE) == GripperCommand(45, 30)
+    c.observe_gap(float("nan"))  # an unreadable gap is no gap
+    assert c.step(APPROPRIATE) == GripperCommand(46, 29)
+    crushed = create_controller("adaptive", confirm_ticks=1, settle_ticks=0)
+    crushed.reset(33, 32)
+    crushed.observe_gap(43.0)
+    assert crushed.step(EXCESSIVE) == GripperCommand(35, 30)  # a release opens from the command
+    assert crushed.step(APPROPRIATE) == GripperCommand(36, 29)  # after a confirmed crush: from the command
+    off = create_controller("adaptive", confirm_ticks=1, settle_ticks=0, probe_from_gap=False)
+    off.reset(33, 32)
+    off.observe_gap(43.0)
+    assert off.step(APPROPRIATE) == GripperCommand(34, 31)
+    c.reset(33, 32)  # a new trial forgets the gap and the crush
+    assert c.step(APPROPRIATE) == GripperCommand(34, 31)
+    for rule in ("hold", "paper", "paper-corrected"):
+        r = create_controller(rule)
+        r.reset(33, 32)
+        r.observe_gap(43.0)  # the fixed rules ignore it
+        assert r.step(APPROPRIATE) == GripperCommand(33, 32)
+
+
 def test_bad_inputs_raise_clear_errors():
     with pytest.raises(ValueError, match="unknown controller 'pid'"):
         create_controller("pid")

@@ -231,6 +231,7 @@ def run_closed_loop(spec, assessor: GraspStateAssessor, controller: Controller, 
             decision = assessor.push_visual(jpeg_roundtrip(tick.frame, config.jpeg_quality), tick.time_ms)
             state = decision.state if decision is not None else None
             acting = config.adjust_before_lift or tick.state.phase in LIFT_PHASES
+            controller.observe_gap(tick.state.width_mm)
             previous, command = command, controller.step(state if acting else None)
             session.command(command.width_mm, command.force_n)
             if acting and command != previous:

@@ -55,6 +55,10 @@ class Controller:
             raise RuntimeError(f"{type(self).__name__}: call reset(width, force) before step()")
         return self.limits.clamp(self._width, self._force)
 
+    def observe_gap(self, gap_mm: float | None) -> None:
+        """The gripper's measured opening this tick (mm; None: unknown), given before :meth:`step`.
+        The fixed rules ignore it."""
+
     def step(self, state: int | None) -> GripperCommand:
         """The next command after assessing ``state`` (None = no assessment: hold)."""
         _check_state(state)
@@ -130,6 +134,15 @@ class AdaptiveConfig(Config):
     probe opens the grip, and the simulator's lift is short, so an unbounded search scores well
     there and drops objects in a longer hold (docs/control.md, "Probing an appropriate grasp").
     A probe is a release: it is followed by ``settle_ticks``, and a slip after it counts as a flip.
+
+    ``probe_from_gap``: a force-limited grip stops wider than its width command, and a relaxed foam
+    stays squeezed at a lower force, so a probe that opens the *command* by 1 mm moves no finger
+    until the command has passed the gap (the crushed bath sponge of the crushing start: 6 probes
+    from 33 mm ended at 39 mm, the fingers at 43 mm). While the model has not confirmed an excessive
+    grasp, the command still sits at its preset inside the object, so a probe then opens
+    ``probe_width_mm`` past the measured gap (``observe_gap``: the simulator's or the RG2's
+    reading). After a confirmed excessive grasp the releases have been following the crush, and
+    opening from the gap overshoots into slips (measured: docs/control.md, "Probing from the gap").
     """
 
     width_step_mm: float = option(2.0, "initial width step (mm)", gt=0)
@@ -143,6 +156,8 @@ class AdaptiveConfig(Config):
     probe_width_mm: float = option(1.0, "release (mm) on a confirmed appropriate grasp until the first slip; 0: no probing",
                                    min=0)
     probe_force_n: float = option(1.0, "force released (N) with each probe; 0 with probe_width_mm 0: no probing", min=0)
+    probe_from_gap: bool = option(True, "while no excessive grasp is confirmed, a probe on a grip wider than its command "
+                                        "opens from the measured gap (observe_gap); false: from the command")
     probe_max: int = option(6, "most probes per trial (each opens the grip further: an unbounded search ends in a slip "
                                "that a long hold may not catch)", min=0)
 
@@ -161,12 +176,18 @@ class AdaptiveController(Controller):
         self._last_acted: int | None = None
         self._settling = 0
         self._slipped = False
+        self._crushed = False
         self._probes = 0
+        self._gap: float | None = None
 
     def reset(self, width_mm: float, force_n: float) -> GripperCommand:
         self._scale, self._run_state, self._run_length, self._last_acted = 1.0, None, 0, None
-        self._settling, self._slipped, self._probes = 0, False, 0
+        self._settling, self._slipped, self._crushed, self._probes, self._gap = 0, False, False, 0, None
         return super().reset(width_mm, force_n)
+
+    def observe_gap(self, gap_mm: float | None) -> None:
+        """The measured opening lets a probe reach the fingers (``probe_from_gap``)."""
+        self._gap = float(gap_mm) if gap_mm is not None and math.isfinite(gap_mm) else None
 
     def step(self, state: int | None) -> GripperCommand:
         if self._settling > 0:  # the window still shows the grasp before the last release
@@ -199,11 +220,12 @@ class AdaptiveController(Controller):
         self._run_state = state
         confirmed = self._run_length >= self.config.confirm_ticks
         self._slipped = self._slipped or (state == SLIDING and confirmed)
+        self._crushed = self._crushed or (state == EXCESSIVE and confirmed)
         if state == APPROPRIATE and confirmed and self.probing:
             self._run_length = 0  # the next probe needs a fresh confirmation, after the settling
             self._last_acted = EXCESSIVE  # a probe is a release
             self._probes += 1
-            return self.config.probe_width_mm, -self.config.probe_force_n
+            return self._probe_width(), -self.config.probe_force_n
         if state == APPROPRIATE or not confirmed:
             return 0.0, 0.0
         if self._last_acted is not None and self._last_acted != state:
@@ -211,6 +233,13 @@ class AdaptiveController(Controller):
         self._last_acted = state
         dw, df = self.width_step_mm, self.force_step_n
         return (-dw, df) if state == SLIDING else (dw, -df)
+
+    def _probe_width(self) -> float:
+        """A probe's width step: past the measured gap while no crush is confirmed and the grip is wider than its command."""
+        dw = self.config.probe_width_mm
+        if self.config.probe_from_gap and not self._crushed and self._gap is not None and self._gap > self._width:
+            dw += self._gap - self._width
+        return dw
 
 
 CONTROLLERS: dict[str, Callable[..., Controller]] = {

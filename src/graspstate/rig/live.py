@@ -130,6 +130,8 @@ def run_trial(rig: Rig, assessor: GraspStateAssessor | None, controller: Control
             extras["stale_ticks"] += int(stale)
             state = decision.state if decision is not None and not stale else None
             acting = lifted and n >= lift_tick
+            gap = rig.gripper.state().gap_mm
+            controller.observe_gap(gap)  # before the step: a probe opens from it (AdaptiveConfig.probe_from_gap)
             previous, command = command, controller.step(state if acting else None)
             if assessor is not None and acting and command != previous:
                 assessor.retake_reference_after(stamp * 1000.0)
@@ -149,7 +151,6 @@ def run_trial(rig: Rig, assessor: GraspStateAssessor | None, controller: Control
                 rig.arm.lift(proto.lift_mm, proto.lift_speed_mm_s, at=first_stamp + proto.lift_at_s)
                 lifted = True
                 extras["events"].append(f"lift sent at tick {n}")
-            gap = rig.gripper.state().gap_mm
             trace.time_s.append(n / proto.camera_hz)
             trace.command_width_mm.append(command.width_mm)
             trace.command_force_n.append(command.force_n)
