@@ -110,3 +110,32 @@ def test_a_new_grip_during_the_lift_retakes_the_reference_frame(monkeypatch):
     change = trace.command_width_mm.index(trace.command_width_mm[-1])
     assert calls[1] == pytest.approx(trial.time_base_ms + 1000.0 * trace.time_s[change] + 500.0 / trial.camera_hz)
     assert assessor._reference[0] > calls[1]  # the frame after the change leads the windows now
+
+
+class _GapRecorder(Controller):
+    """Holds, and records the gaps the loop hands it before each step."""
+
+    name = "gap-recorder"
+
+    def __init__(self):
+        super().__init__()
+        self.gaps = []
+
+    def observe_gap(self, gap_mm):
+        self.gaps.append(gap_mm)
+
+    def _delta(self, state):
+        return 0.0, 0.0
+
+
+def test_the_loop_hands_the_controller_the_measured_gap_before_each_step():
+    """``run_closed_loop`` gives the controller the simulated finger gap of every tick (what the
+    trace records as ``gap_mm``) before its step: a probe of the adaptive controller opens from it."""
+    spec = load_catalogue().get("yogurt_cup")
+    model = create_model("compact_c3d", image_size=16, width=4).eval()
+    assessor = GraspStateAssessor(model, None, WindowSpec(length=5), AssessorConfig(time_units_per_second=1000.0))
+    controller = _GapRecorder()
+    trace = run_closed_loop(spec, assessor, controller, "excessive", ExperimentConfig(seed=1, camera_size=16),
+                            TrialConfig(lift_mm=3.0, hold_s=0.05))
+    assert controller.gaps == trace.gap_mm and len(controller.gaps) == len(trace.time_s)
+    assert trace.gap_mm[0] > trace.gap_mm[-1] + 5  # the fingers closed on the object from outside it

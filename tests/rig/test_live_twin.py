@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from graspstate.control.experiments import ExperimentConfig, run_assessor, run_batch
-from graspstate.control.policies import create_controller
+from graspstate.control.policies import HoldController, create_controller
 from graspstate.hardware.transport import RigError
 from graspstate.rig.devices import Rig
 from graspstate.rig.live import run_live, run_trial
@@ -134,6 +134,30 @@ def test_stale_tactile_data_holds_the_command(twin, tmp_path):
     assert held and all(held)  # "sliding" every tick would raise the force on each: it did not
     assert trace.command_force_n[-1] > trace.command_force_n[14]  # and it acted again afterwards
     assert (tmp_path / "live.rrd").stat().st_size > 1000
+
+
+class _GapRecorder(HoldController):
+    """Holds, and records the gaps the loop hands it before each step."""
+
+    def __init__(self):
+        super().__init__()
+        self.gaps = []
+
+    def observe_gap(self, gap_mm):
+        self.gaps.append(gap_mm)
+
+
+def test_the_live_loop_hands_the_controller_the_rg2s_measured_gap(twin):
+    """The gap read from the RG2's width register each tick reaches the controller before its step
+    (a probe of the adaptive controller opens from it): the same values the trace records."""
+    rig = Rig(rig_for(twin), 16).connect()
+    controller = _GapRecorder()
+    try:
+        trace, extras = run_trial(rig, run_assessor(constant_run(0)), controller, OBJECT, "sliding", 59.0, 5.0)
+    finally:
+        rig.close()
+    assert extras["fault"] is None and controller.gaps == trace.gap_mm
+    assert max(trace.gap_mm) - min(trace.gap_mm) > 5  # the fingers closed on the object: a real reading
 
 
 def test_rg2_busy_or_unreachable_at_start_fails_before_any_motion(twin):
