@@ -199,3 +199,28 @@ def test_joint_fusion_trains_one_network_and_experts_need_the_compact_model(tmp_
     assert Path(joint["run"]).name.startswith("compact_c3d_fusion-") and joint["epochs_run"] >= 1
     with pytest.raises(ValueError, match="experts needs model compact_c3d"):
         compose_experts(DemoConfig(out=str(tmp_path), **{**TINY, "model": "cnn_lstm"}), data, held)
+
+
+def test_fusion_errors_splits_the_product_by_window_position(demo, capsys):
+    """``app.fusion_errors`` on the demo's two experts: its product, at the demo's chosen weight, is
+    the fused run's own F1 on the held-out objects; early and late windows partition the split."""
+    from graspstate.app.fusion_errors import main as fusion_errors, score_windows, window_position_errors
+
+    config, _ = demo
+    runs = Path(config.out, "runs")
+    (visual,), (tactile,), (fused,) = (list(runs.glob(f"{p}-*")) for p in
+                                       ("compact_c3d_visual", "compact_c3d_tactile", "compact_experts_fusion"))
+    weight = json.loads((fused / "tactile_weight.json").read_text())["tactile_weight"]
+    v, t = score_windows(visual), score_windows(tactile)
+    result = window_position_errors(v, t, weight, boundary=5)
+    product = result["rows"][2]
+    assert product["f1"] == pytest.approx(100 * json.loads((fused / "eval_test.json").read_text())["metrics"]["f1"])
+    assert result["windows"] == len(v.labels) and 0 < result["early_windows"] < result["windows"]
+    assert result["early_windows"] == int((v.start_frame < 5).sum())
+    assert fusion_errors(["--visual", str(visual), "--tactile", str(tactile), "--weight", str(weight),
+                          "--boundary", "5"]) == 0
+    assert "| visual |" in capsys.readouterr().out
+    shifted = dataclasses.replace(t, start_frame=t.start_frame + 1)
+    with pytest.raises(ValueError, match="different windows"):
+        window_position_errors(v, shifted, weight)
+    assert fusion_errors(["--visual", str(visual), "--tactile", str(tactile), "--split", "val", "--boundary", "5"]) == 0
