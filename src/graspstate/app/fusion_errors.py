@@ -68,8 +68,7 @@ def window_position_errors(visual: ScoredWindows, tactile: ScoredWindows, weight
                            boundary: int = 10) -> dict:
     """Macro F1 and the error rates of early (first frame < ``boundary``) and later windows, for
     each expert and their product with tactile weight ``weight``."""
-    if len(visual.labels) != len(tactile.labels) or not np.array_equal(visual.labels, tactile.labels) \
-            or not np.array_equal(visual.start_frame, tactile.start_frame):
+    if not (np.array_equal(visual.labels, tactile.labels) and np.array_equal(visual.start_frame, tactile.start_frame)):
         raise ValueError("the visual and the tactile run score different windows (not the same dataset and split)")
     early = visual.start_frame < boundary
     fused = (visual.log_probs + weight * tactile.log_probs).argmax(1)

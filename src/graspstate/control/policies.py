@@ -170,6 +170,10 @@ class AdaptiveController(Controller):
     def __init__(self, config: AdaptiveConfig | None = None, limits: GripperLimits | None = None):
         super().__init__(limits)
         self.config = config or AdaptiveConfig()
+        self._forget_trial()
+
+    def _forget_trial(self) -> None:
+        """The per-trial memory, as at the start of a trial (one list for ``__init__`` and ``reset``)."""
         self._scale = 1.0
         self._run_state: int | None = None
         self._run_length = 0
@@ -181,8 +185,7 @@ class AdaptiveController(Controller):
         self._gap: float | None = None
 
     def reset(self, width_mm: float, force_n: float) -> GripperCommand:
-        self._scale, self._run_state, self._run_length, self._last_acted = 1.0, None, 0, None
-        self._settling, self._slipped, self._crushed, self._probes, self._gap = 0, False, False, 0, None
+        self._forget_trial()
         return super().reset(width_mm, force_n)
 
     def observe_gap(self, gap_mm: float | None) -> None:
