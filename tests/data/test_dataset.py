@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import shutil
 
 import numpy as np
@@ -251,6 +252,30 @@ def test_visual_augment_is_one_draw_per_window_and_leaves_tactile_alone(tiny):
     moved = VisualAugment(shift=0.2).apply(still, np.random.default_rng(7))
     assert all(torch.equal(moved[:, k], moved[:, 0]) for k in range(5))
     assert not torch.equal(moved, still)
+
+
+def test_visual_augment_turns_and_zooms_about_the_centre():
+    from graspstate.data.dataset import _turn_frames
+    frames = torch.rand(3, 2, 8, 8)
+    assert torch.allclose(_turn_frames(frames, 0.0, 1.0), frames, atol=1e-6)
+    # a quarter turn counter-clockwise is rot90 on the image plane
+    assert torch.allclose(_turn_frames(frames, math.pi / 2, 1.0), torch.rot90(frames, 1, dims=(2, 3)), atol=1e-5)
+    # zooming in by 2 shows the centre half of the frame, the object grown to twice its size
+    spot = torch.zeros(1, 1, 8, 8)
+    spot[..., 3:5, 3:5] = 1.0
+    assert _turn_frames(spot, 0.0, 2.0)[0, 0, 2:6, 2:6].min() > 0.5 and _turn_frames(spot, 0.0, 2.0).sum() > 3 * spot.sum()
+    # the turn is drawn after the other draws: the same window turned, the frames turned alike
+    still = torch.rand(3, 1, 24, 24).expand(3, 5, 24, 24).contiguous()
+    rng = np.random.default_rng(5)
+    plain = VisualAugment().apply(still, rng)
+    angle, scale = rng.uniform(-0.2, 0.2) * math.pi / 2, rng.uniform(0.9, 1.1)
+    turned = VisualAugment(rotate=0.2, zoom=0.1).apply(still, np.random.default_rng(5))
+    assert torch.allclose(turned, _turn_frames(plain, angle, scale)) and not torch.allclose(turned, plain)
+    assert all(torch.allclose(turned[:, k], turned[:, 0]) for k in range(5))
+    empty = torch.zeros(3, 5, 0, 0)  # a tactile-only model's visual tensors
+    assert VisualAugment(rotate=0.2).apply(empty, np.random.default_rng(0)).shape == empty.shape
+    with pytest.raises(ValueError, match="VisualAugment.rotate"):
+        VisualAugment(rotate=2.0)
 
 
 def test_visual_augment_is_seeded_per_epoch_and_validated(tiny):

@@ -9,6 +9,7 @@ skipped and counted (never padded).
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import warnings
 from dataclasses import dataclass, field
@@ -233,14 +234,19 @@ class VisualAugment:
     acts on normalised frames: each colour channel is scaled by ``1 +- contrast`` and shifted by
     ``+- brightness`` standard deviations, the channels are permuted with probability
     ``channel_shuffle``, and the frames are shifted by up to ``shift`` of the image size (edge
-    pixels repeated). One draw per window: the motion between frames, the tactile frames (left
-    untouched) and the label stay consistent. Applied only to the training split.
+    pixels repeated). ``rotate`` (a share of 90 degrees) and ``zoom`` (a share of the scale) turn
+    and scale the frames about their centre, as a camera rolled or moved nearer would see them
+    (off by default; the view-shift study's stand-in for more camera poses than were simulated).
+    One draw per window: the motion between frames, the tactile frames (left untouched) and the
+    label stay consistent. Applied only to the training split.
     """
 
     brightness: float = 0.6
     contrast: float = 0.5
     channel_shuffle: float = 0.8
     shift: float = 0.1
+    rotate: float = 0.0
+    zoom: float = 0.0
 
     def __post_init__(self) -> None:
         check_number_fields(self, low=0.0, high=1.0)
@@ -258,7 +264,26 @@ class VisualAugment:
         if max_shift > 0:
             dy, dx = (int(v) for v in rng.integers(-max_shift, max_shift + 1, 2))
             out = _shift_frames(out, dy, dx)
-        return torch.from_numpy(np.ascontiguousarray(out))
+        out = torch.from_numpy(np.ascontiguousarray(out))
+        if (self.rotate > 0 or self.zoom > 0) and out.numel():  # drawn last: the other draws stay as they were without it
+            angle = float(rng.uniform(-self.rotate, self.rotate)) * math.pi / 2
+            scale = float(rng.uniform(1 - self.zoom, 1 + self.zoom))
+            out = _turn_frames(out, angle, scale)
+        return out
+
+
+def _turn_frames(x: torch.Tensor, angle: float, scale: float) -> torch.Tensor:
+    """Rotate [C, m, H, W] frames by ``angle`` (radians, counter-clockwise) and scale them by
+    ``scale`` about the centre (bilinear, edge pixels repeated outside the frame)."""
+    c, m, h, w = x.shape
+    cos, sin = math.cos(angle) / scale, math.sin(angle) / scale
+    # affine_grid maps output to input coordinates (normalised to [-1, 1] per axis; the aspect
+    # ratio corrects the rotation for non-square frames)
+    theta = torch.tensor([[cos, -sin * h / w, 0.0], [sin * w / h, cos, 0.0]], dtype=x.dtype)
+    frames = x.permute(1, 0, 2, 3)  # [m, C, H, W]: one batch of frames, one transform
+    grid = torch.nn.functional.affine_grid(theta.expand(m, 2, 3), [m, c, h, w], align_corners=False)
+    turned = torch.nn.functional.grid_sample(frames, grid, mode="bilinear", padding_mode="border", align_corners=False)
+    return turned.permute(1, 0, 2, 3).contiguous()
 
 
 def _shift_frames(x: np.ndarray, dy: int, dx: int) -> np.ndarray:
