@@ -94,3 +94,5 @@ def test_augment_accepts_true_false_and_fields():
     assert TrainConfig(augment=True).augment == {} and TrainConfig(augment=True).visual_augment() is not None
     assert TrainConfig(augment=False).augment is None and TrainConfig().visual_augment() is None
     assert TrainConfig(augment={"shift": 0.0}).visual_augment().shift == 0.0
+    turned = TrainConfig(augment={"rotate": 0.15, "zoom": 0.1}).visual_augment()  # the view-shift study's
+    assert (turned.rotate, turned.zoom, turned.shift) == (0.15, 0.1, 0.1)
