@@ -17,6 +17,7 @@ from graspstate.app.occlusion import occlusion_maps, run_occlusion  # noqa: E402
 from graspstate.app import view_shift as view_shift_module  # noqa: E402
 from graspstate.app.view_shift import format_view_shift, run_view_shift  # noqa: E402
 from graspstate.sim.camera import load_camera_ranges  # noqa: E402
+from graspstate.training.config import TrainConfig  # noqa: E402
 from tests.app.test_demo import TINY  # noqa: E402
 
 VIEWS = {"nominal": {}, "pitch +8 deg": {"camera_pitch_deg": 8.0}}
@@ -61,6 +62,22 @@ def test_view_shift_cli_sets_the_randomised_regimes_jitter(monkeypatch, tmp_path
     assert seen == {"fixed view": 0.0, "randomised view": 1.5}
     with pytest.raises(SystemExit):
         view_shift_module.main(["--jitter", "0"])
+
+
+def test_view_shift_configs_in_the_docs_load_and_the_turned_one_reaches_training(monkeypatch):
+    from pathlib import Path
+    seen = []
+    monkeypatch.setattr(view_shift_module, "run_view_shift",
+                        lambda base, out, modalities, regimes: seen.append(base) or
+                        {"held_out": ["x"], "views": {"nominal": {}}, "f1": {}, "seed": base.seed})
+    docs = Path(__file__).resolve().parents[2] / "docs" / "results"
+    for name in ("view-shift-48.yaml", "view-shift-48-aug.yaml"):
+        assert view_shift_module.main(["--config", str(docs / name), "--seed", "3", "--jitter", "1.5"]) == 0
+    plain, turned = seen
+    assert plain.trials_per_object == turned.trials_per_object == 48 and turned.seed == 3
+    assert plain.augment is True and turned.augment == {"rotate": 0.15, "zoom": 0.1}
+    augment = TrainConfig(augment=turned.augment).visual_augment()
+    assert (augment.rotate, augment.zoom, augment.shift) == (0.15, 0.1, 0.1)
 
 
 def test_view_shift_table_reports_the_gap_to_nominal():
