@@ -148,7 +148,7 @@ def test_a_probe_on_a_force_limited_grip_opens_from_the_measured_gap():
     """The fingers stand wider than the command (a force-limited crush): until an excessive grasp is
     confirmed, a probe opens past the measured gap, not the command; without a gap, or once the
     model has confirmed a crush, or with probe_from_gap off, it opens from the command."""
-    c = create_controller("adaptive", confirm_ticks=1, settle_ticks=0, probe_width_mm=1, probe_force_n=1)
+    c = create_controller("adaptive", confirm_ticks=1, settle_ticks=0, probe_width_mm=1, probe_force_n=1, probe_stop_mm=0)
     c.reset(33, 32)
     c.observe_gap(43.0)
     assert c.step(APPROPRIATE) == GripperCommand(44, 31)  # past the fingers, not 34 mm
@@ -172,6 +172,37 @@ def test_a_probe_on_a_force_limited_grip_opens_from_the_measured_gap():
         r.reset(33, 32)
         r.observe_gap(43.0)  # the fixed rules ignore it
         assert r.step(APPROPRIATE) == GripperCommand(33, 32)
+
+
+def test_probing_stops_once_the_object_no_longer_pushes_the_fingers_open():
+    """After a probe, the next one comes only while the gap stands probe_stop_mm or more past the
+    command (a squeezed object springing back); the first probe never waits for it."""
+    c = create_controller("adaptive", confirm_ticks=1, settle_ticks=0, probe_width_mm=1, probe_force_n=1)
+    assert c.config.probe_stop_mm == 1.25
+    c.reset(33, 32)
+    c.observe_gap(40.0)
+    assert c.step(APPROPRIATE) == GripperCommand(41, 31)  # the first probe, from the gap
+    c.observe_gap(45.0)  # the sponge sprang back 4 mm past the command: still squeezed
+    assert c.probing and c.step(APPROPRIATE) == GripperCommand(46, 30)
+    c.observe_gap(47.0)  # 1 mm past the command: it no longer holds the fingers open
+    assert not c.probing
+    assert [c.step(APPROPRIATE) for _ in range(3)] == [GripperCommand(46, 30)] * 3
+    c.observe_gap(49.0)  # pushing again (a reading, not a new trial): probing resumes
+    assert c.probing
+    c.reset(33, 32)  # a new trial: no probe yet, so the gap does not stop the first one
+    c.observe_gap(33.5)
+    assert c.probing and c.step(APPROPRIATE) == GripperCommand(34.5, 31)
+    blind = create_controller("adaptive", confirm_ticks=1, settle_ticks=0)
+    blind.reset(60, 20)  # no gap reading: probing as before, up to probe_max
+    assert [blind.step(APPROPRIATE).width_mm for _ in range(3)] == [61, 62, 63]
+    off = create_controller("adaptive", confirm_ticks=1, settle_ticks=0, probe_stop_mm=0)
+    off.reset(33, 32)
+    off.observe_gap(40.0)
+    off.step(APPROPRIATE)
+    off.observe_gap(41.2)
+    assert off.probing
+    with pytest.raises(ValueError, match="probe_stop_mm"):
+        AdaptiveConfig(probe_stop_mm=-1)
 
 
 def test_bad_inputs_raise_clear_errors():

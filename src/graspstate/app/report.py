@@ -178,7 +178,8 @@ def _control_section(batch: dict, out: Path) -> list[str]:
              "crushing grasp), *paper-corrected* lowers force instead (w+1, f-1), *adaptive* halves its steps "
              "on every sliding/excessive flip, acts only on a state seen on two consecutive ticks, holds after "
              "each release, probes a grasp read as appropriate (releases it a little, at most a few times, "
-             "until the first slip; past the measured finger gap while no crush has been read) and respects "
+             "until the first slip or until the object no longer pushes the fingers open; past the measured "
+             "finger gap while no crush has been read) and respects "
              "the gripper's limits.", "",
              "Success (at the end of the trial): the object is carried, not slipping, and squeezed no more than "
              "its damage limit. Clean: the physics label of the whole trial is appropriate (never slipped, never "

@@ -143,6 +143,14 @@ class AdaptiveConfig(Config):
     ``probe_width_mm`` past the measured gap (``observe_gap``: the simulator's or the RG2's
     reading). After a confirmed excessive grasp the releases have been following the crush, and
     opening from the gap overshoots into slips (measured: docs/control.md, "Probing from the gap").
+
+    ``probe_stop_mm`` (0: off): after the first probe, probing stops once the measured gap stands
+    less than this past the width command: the fingers are no longer held open by the object, so
+    the squeeze a probe is meant to undo is gone, and a further probe only brings the slip that
+    ends the search (a bath sponge released five times fell; docs/control.md, "Stopping the probes
+    when the object stops pushing back"). In the simulator the finger servo gives 0.4 mm per
+    newton of grip, so 1.25 mm is about 3 N; on a stiff position-controlled gripper the gap meets
+    the command as soon as the grip is no longer force-limited, and probing stops there.
     """
 
     width_step_mm: float = option(2.0, "initial width step (mm)", gt=0)
@@ -158,6 +166,8 @@ class AdaptiveConfig(Config):
     probe_force_n: float = option(1.0, "force released (N) with each probe; 0 with probe_width_mm 0: no probing", min=0)
     probe_from_gap: bool = option(True, "while no excessive grasp is confirmed, a probe on a grip wider than its command "
                                         "opens from the measured gap (observe_gap); false: from the command")
+    probe_stop_mm: float = option(1.25, "after the first probe, stop probing once the gap stands less than this past "
+                                        "the width command (the object no longer pushes the fingers open); 0: off", min=0)
     probe_max: int = option(6, "most probes per trial (each opens the grip further: an unbounded search ends in a slip "
                                "that a long hold may not catch)", min=0)
 
@@ -206,9 +216,13 @@ class AdaptiveController(Controller):
 
     @property
     def probing(self) -> bool:
-        """Whether a confirmed appropriate grasp is still probed: probing on and no confirmed slip yet."""
+        """Whether a confirmed appropriate grasp is still probed: probing on, no confirmed slip yet,
+        and the object still pushing the fingers open after the last probe (``probe_stop_mm``)."""
         c = self.config
-        return (c.probe_width_mm > 0 or c.probe_force_n > 0) and not self._slipped and self._probes < c.probe_max
+        released = (c.probe_stop_mm > 0 and self._probes > 0 and self._gap is not None
+                    and self._gap - self._width < c.probe_stop_mm)
+        return ((c.probe_width_mm > 0 or c.probe_force_n > 0) and not self._slipped and not released
+                and self._probes < c.probe_max)
 
     @property
     def width_step_mm(self) -> float:
