@@ -179,8 +179,7 @@ def _control_section(batch: dict, out: Path) -> list[str]:
              "on every sliding/excessive flip, acts only on a state seen on two consecutive ticks, holds after "
              "each release, probes a grasp read as appropriate (releases it a little, at most a few times, "
              "until the first slip or until the object no longer pushes the fingers open; past the measured "
-             "finger gap while no crush has been read) and respects "
-             "the gripper's limits.", "",
+             "finger gap while no crush has been read) and respects the gripper's limits.", "",
              "Success (at the end of the trial): the object is carried, not slipping, and squeezed no more than "
              "its damage limit. Clean: the physics label of the whole trial is appropriate (never slipped, never "
              "crushed). Time to appropriate: from the first tick until the true state is appropriate for good. "

@@ -219,8 +219,8 @@ class AdaptiveController(Controller):
         """Whether a confirmed appropriate grasp is still probed: probing on, no confirmed slip yet,
         and the object still pushing the fingers open after the last probe (``probe_stop_mm``)."""
         c = self.config
-        released = (c.probe_stop_mm > 0 and self._probes > 0 and self._gap is not None
-                    and self._gap - self._width < c.probe_stop_mm)
+        push = self._gap_past_command()
+        released = c.probe_stop_mm > 0 and self._probes > 0 and push is not None and push < c.probe_stop_mm
         return ((c.probe_width_mm > 0 or c.probe_force_n > 0) and not self._slipped and not released
                 and self._probes < c.probe_max)
 
@@ -253,10 +253,14 @@ class AdaptiveController(Controller):
 
     def _probe_width(self) -> float:
         """A probe's width step: past the measured gap while no crush is confirmed and the grip is wider than its command."""
-        dw = self.config.probe_width_mm
-        if self.config.probe_from_gap and not self._crushed and self._gap is not None and self._gap > self._width:
-            dw += self._gap - self._width
+        dw, push = self.config.probe_width_mm, self._gap_past_command()
+        if self.config.probe_from_gap and not self._crushed and push is not None and push > 0:
+            dw += push
         return dw
+
+    def _gap_past_command(self) -> float | None:
+        """How far the measured gap stands past the width command (mm; None without a reading)."""
+        return None if self._gap is None else self._gap - self._width
 
 
 CONTROLLERS: dict[str, Callable[..., Controller]] = {
