@@ -7,6 +7,7 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -224,3 +225,29 @@ def test_fusion_errors_splits_the_product_by_window_position(demo, capsys):
     with pytest.raises(ValueError, match="different windows"):
         window_position_errors(v, shifted, weight)
     assert fusion_errors(["--visual", str(visual), "--tactile", str(tactile), "--split", "val", "--boundary", "5"]) == 0
+
+
+def test_fusion_errors_by_class_counts_each_state_per_band(demo, capsys):
+    """``--by-class``: each model's error on each true state per band of first frames, counted
+    from the windows themselves (a band holds every window whose first frame falls in it)."""
+    from graspstate.app.fusion_errors import class_position_errors, main as fusion_errors, score_windows
+
+    config, _ = demo
+    runs = Path(config.out, "runs")
+    (visual,), (tactile,) = (list(runs.glob(f"{p}-*")) for p in ("compact_c3d_visual", "compact_c3d_tactile"))
+    v, t = score_windows(visual), score_windows(tactile)
+    result = class_position_errors(v, t, 0.5, bands=(4, 8))
+    assert result["bands"] == ["< 4", "4-7", ">= 8"] and sum(result["windows"]) == len(v.labels)
+    assert [r["state"] for r in result["rows"][:3]] == ["sliding", "appropriate", "excessive"] and len(result["rows"]) == 9
+    predicted, first = v.log_probs.argmax(1), v.start_frame
+    for state, row in enumerate(result["rows"][:3]):  # the visual rows, recomputed by hand
+        for k, (lo, hi) in enumerate(((-1, 4), (4, 8), (8, 10 ** 6))):
+            m = (v.labels == state) & (first >= lo) & (first < hi)
+            expected = 100 * np.mean(predicted[m] != state) if m.any() else float("nan")
+            assert row["errors"][k] == pytest.approx(expected, nan_ok=True)
+    with pytest.raises(ValueError, match="increasing"):
+        class_position_errors(v, t, 0.5, bands=(8, 4))
+    assert fusion_errors(["--visual", str(visual), "--tactile", str(tactile), "--by-class", "--bands", "5"]) == 0
+    out = capsys.readouterr().out
+    assert "| tactile | excessive |" in out and "frames >= 5" in out
+    assert fusion_errors(["--visual", str(visual), "--tactile", str(tactile), "--by-class", "--bands", "5", "3"]) == 2

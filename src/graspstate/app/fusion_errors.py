@@ -6,7 +6,9 @@ adds their log-probabilities as ``models.experts`` does (``log p_visual + W log 
 splits the windows by the camera frame they open at in their case: early windows (before
 ``boundary``), where the object has had little time to move against the lift, and the rest. The
 two runs must score the same windows (the demo's visual and tactile variants of one seed do).
-docs/results/camera.md (session 9) has the demos' figures.
+``--by-class`` adds each true state's error rate per band of first camera frames (``--bands``):
+which expert fails which state, and when. docs/results/camera.md (sessions 9 and 11) has the
+demos' figures.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Subset
 
+from graspstate.domain import GraspState
 from graspstate.runs import load_best_model
 from graspstate.training.data_setup import build_run_data
 from graspstate.training.evaluate import SPLITS, load_run_config
@@ -68,14 +71,50 @@ def window_position_errors(visual: ScoredWindows, tactile: ScoredWindows, weight
                            boundary: int = 10) -> dict:
     """Macro F1 and the error rates of early (first frame < ``boundary``) and later windows, for
     each expert and their product with tactile weight ``weight``."""
-    if not (np.array_equal(visual.labels, tactile.labels) and np.array_equal(visual.start_frame, tactile.start_frame)):
-        raise ValueError("the visual and the tactile run score different windows (not the same dataset and split)")
+    _check_same_windows(visual, tactile)
     early = visual.start_frame < boundary
     fused = (visual.log_probs + weight * tactile.log_probs).argmax(1)
     rows = [_row("visual", visual.log_probs.argmax(1), visual.labels, early),
             _row("tactile", tactile.log_probs.argmax(1), visual.labels, early),
             _row(f"product (w = {weight:g})", fused, visual.labels, early)]
     return {"windows": int(len(early)), "early_windows": int(early.sum()), "boundary": boundary, "rows": rows}
+
+
+def class_position_errors(visual: ScoredWindows, tactile: ScoredWindows, weight: float,
+                          bands: Sequence[int] = (4, 6, 8, 10, 14, 20)) -> dict:
+    """Each model's error rate (%) on each true state, per band of first camera frames: the bands
+    are ``[-inf, b0), [b0, b1), ..., [b_last, inf)``; a band without windows of a state reads NaN."""
+    edges = [int(b) for b in bands]
+    if not edges or any(b <= a for a, b in zip(edges, edges[1:])):
+        raise ValueError(f"bands: expected increasing camera frames, got {list(bands)}")
+    _check_same_windows(visual, tactile)
+    band = np.searchsorted(np.asarray(edges), visual.start_frame, side="right")
+    names = [f"< {edges[0]}"] + [f"{a}-{b - 1}" for a, b in zip(edges, edges[1:])] + [f">= {edges[-1]}"]
+    predictions = {"visual": visual.log_probs.argmax(1), "tactile": tactile.log_probs.argmax(1),
+                   f"product (w = {weight:g})": (visual.log_probs + weight * tactile.log_probs).argmax(1)}
+    rows = []
+    for model, predicted in predictions.items():
+        for state in GraspState:
+            errors = []
+            for k in range(len(names)):
+                m = (visual.labels == state) & (band == k)
+                errors.append(100 * float((predicted[m] != state).mean()) if m.any() else float("nan"))
+            rows.append({"model": model, "state": state.name.lower(), "errors": errors})
+    counts = [int((band == k).sum()) for k in range(len(names))]
+    return {"bands": names, "windows": counts, "rows": rows}
+
+
+def format_class_table(result: dict) -> str:
+    head = " | ".join(f"frames {n} ({c})" for n, c in zip(result["bands"], result["windows"]))
+    lines = [f"| model | true state | {head} |", "|---|---|" + "---|" * len(result["bands"])]
+    lines += [f"| {r['model']} | {r['state']} | " + " | ".join(f"{e:.0f}" for e in r["errors"]) + " |"
+              for r in result["rows"]]
+    return "error (%) per true state and first camera frame (windows per band)\n\n" + "\n".join(lines) + "\n"
+
+
+def _check_same_windows(visual: ScoredWindows, tactile: ScoredWindows) -> None:
+    if not (np.array_equal(visual.labels, tactile.labels) and np.array_equal(visual.start_frame, tactile.start_frame)):
+        raise ValueError("the visual and the tactile run score different windows (not the same dataset and split)")
 
 
 def format_table(result: dict) -> str:
@@ -94,14 +133,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--weight", type=float, default=0.5, help="tactile weight of the product (default 0.5)")
     p.add_argument("--boundary", type=int, default=10, help="first camera frame of the later windows (default 10)")
     p.add_argument("--split", default="test", choices=SPLITS)
+    p.add_argument("--by-class", action="store_true", help="also each true state's error per band of first frames")
+    p.add_argument("--bands", type=int, nargs="+", default=[4, 6, 8, 10, 14, 20],
+                   help="first camera frames that open each band after the first (default 4 6 8 10 14 20)")
     args = p.parse_args(argv)
     try:
-        result = window_position_errors(score_windows(args.visual, args.split), score_windows(args.tactile, args.split),
-                                        args.weight, args.boundary)
+        visual, tactile = score_windows(args.visual, args.split), score_windows(args.tactile, args.split)
+        result = window_position_errors(visual, tactile, args.weight, args.boundary)
+        by_class = class_position_errors(visual, tactile, args.weight, args.bands) if args.by_class else None
     except (ValueError, FileNotFoundError) as exc:
         print(f"fusion_errors: error: {exc}", file=sys.stderr)
         return 2
     print(format_table(result), end="")
+    if by_class is not None:
+        print("\n" + format_class_table(by_class), end="")
     return 0
 
 
