@@ -5,3 +5,5 @@ trials_per_object: 48
 starts: [excessive]
 controllers: [adaptive]
 augment: {rotate: 0.15, zoom: 0.1}
+# the checker scene these studies were measured on (the demo's default before session 11)
+trial: {photo_textures: 0.0}

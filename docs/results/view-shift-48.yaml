@@ -4,3 +4,5 @@
 trials_per_object: 48
 starts: [excessive]
 controllers: [adaptive]
+# the checker scene these studies were measured on (the demo's default before session 11)
+trial: {photo_textures: 0.0}

@@ -112,6 +112,9 @@ def test_dataset_cache_key(demo, monkeypatch):
     assert config.data_key(objects, held)["trial"]["tactile_half_force_x"] == config.trial_config().tactile_half_force_x
     # the demo's appearance randomisation is on under the test's own trial overrides
     assert config.data_key(objects, held)["trial"]["random_colours"] == 1.0
+    assert config.trial_config().photo_textures == 1.0  # the photo-like objects, not the checker
+    checker = DemoConfig(**{**config.__dict__, "trial": {**config.trial, "photo_textures": 0.0}})
+    assert checker.trial_config().photo_textures == 0.0 and checker.data_key(objects, held) != config.data_key(objects, held)
     plain = DemoConfig(**{**config.__dict__, "trial": {**config.trial, "random_colours": 0.0}})
     assert plain.trial_config().random_colours == 0.0 and plain.trial_config().size_jitter == 0.1
     assert plain.data_key(objects, held) != config.data_key(objects, held)

@@ -78,6 +78,8 @@ def test_view_shift_configs_in_the_docs_load_and_the_turned_one_reaches_training
     assert plain.augment is True and turned.augment == {"rotate": 0.15, "zoom": 0.1}
     augment = TrainConfig(augment=turned.augment).visual_augment()
     assert (augment.rotate, augment.zoom, augment.shift) == (0.15, 0.1, 0.1)
+    # both studies stay on the checker scene they were measured on, whatever the demo's default look
+    assert plain.trial_config().photo_textures == turned.trial_config().photo_textures == 0.0
 
 
 def test_view_shift_table_reports_the_gap_to_nominal():

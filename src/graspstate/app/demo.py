@@ -42,11 +42,13 @@ from graspstate.training.api import train
 from graspstate.training.config import TrainConfig
 from graspstate.training.data_setup import build_run_data
 from graspstate.training.evaluate import evaluate_run
-# TrialConfig settings of the demo's simulated trials (``DemoConfig.trial`` overrides them): random
-# checker colours on every trial and +-10 % depth/height, so the visual model cannot tell the
-# training objects apart by their look and has to read squeeze and slip (docs/control.md, "Why
-# these defaults", has the measurements).
-DEMO_TRIAL = {"random_colours": 1.0, "size_jitter": 0.1}
+# TrialConfig settings of the demo's simulated trials (``DemoConfig.trial`` overrides them): a
+# procedural photo-like texture on every object instead of the checker, whose sharp squares make
+# any slip trivially visible (issue 15; ``random_colours`` colours the checker when
+# ``photo_textures`` is set to 0), and +-10 % depth/height, so the visual model cannot tell the
+# training objects apart by their look and has to read squeeze and slip (docs/control.md, "The main
+# job", and docs/results/camera.md, session 11, have the measurements).
+DEMO_TRIAL = {"random_colours": 1.0, "size_jitter": 0.1, "photo_textures": 1.0}
 DATA_STAMP = "demo_data.json"
 # the experts' tactile weights tried on the validation split (DemoConfig.fusion_tactile_weight null);
 # 0 is left out: the fusion variant always uses both streams
