@@ -71,15 +71,16 @@ def test_view_shift_configs_in_the_docs_load_and_the_turned_one_reaches_training
                         lambda base, out, modalities, regimes: seen.append(base) or
                         {"held_out": ["x"], "views": {"nominal": {}}, "f1": {}, "seed": base.seed})
     docs = Path(__file__).resolve().parents[2] / "docs" / "results"
-    for name in ("view-shift-48.yaml", "view-shift-48-aug.yaml"):
+    for name in ("view-shift-48.yaml", "view-shift-48-aug.yaml", "view-shift-48-aug-photo.yaml"):
         assert view_shift_module.main(["--config", str(docs / name), "--seed", "3", "--jitter", "1.5"]) == 0
-    plain, turned = seen
+    plain, turned, photo = seen
     assert plain.trials_per_object == turned.trials_per_object == 48 and turned.seed == 3
     assert plain.augment is True and turned.augment == {"rotate": 0.15, "zoom": 0.1}
     augment = TrainConfig(augment=turned.augment).visual_augment()
     assert (augment.rotate, augment.zoom, augment.shift) == (0.15, 0.1, 0.1)
     # both studies stay on the checker scene they were measured on, whatever the demo's default look
     assert plain.trial_config().photo_textures == turned.trial_config().photo_textures == 0.0
+    assert photo.trial_config().photo_textures == 1.0 and photo.augment == turned.augment
 
 
 def test_view_shift_table_reports_the_gap_to_nominal():
