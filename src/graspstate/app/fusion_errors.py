@@ -30,6 +30,10 @@ from graspstate.training.evaluate import SPLITS, load_run_config
 from graspstate.training.metrics import compute_metrics
 
 
+# first camera frames opening each band of --by-class after the first (the lift starts near frame 2)
+DEFAULT_BANDS = (4, 6, 8, 10, 14, 20)
+
+
 @dataclass
 class ScoredWindows:
     """One run's log-probabilities on a split, with each window's label and first camera frame."""
@@ -73,15 +77,12 @@ def window_position_errors(visual: ScoredWindows, tactile: ScoredWindows, weight
     each expert and their product with tactile weight ``weight``."""
     _check_same_windows(visual, tactile)
     early = visual.start_frame < boundary
-    fused = (visual.log_probs + weight * tactile.log_probs).argmax(1)
-    rows = [_row("visual", visual.log_probs.argmax(1), visual.labels, early),
-            _row("tactile", tactile.log_probs.argmax(1), visual.labels, early),
-            _row(f"product (w = {weight:g})", fused, visual.labels, early)]
+    rows = [_row(name, predicted, visual.labels, early) for name, predicted in _predictions(visual, tactile, weight).items()]
     return {"windows": int(len(early)), "early_windows": int(early.sum()), "boundary": boundary, "rows": rows}
 
 
 def class_position_errors(visual: ScoredWindows, tactile: ScoredWindows, weight: float,
-                          bands: Sequence[int] = (4, 6, 8, 10, 14, 20)) -> dict:
+                          bands: Sequence[int] = DEFAULT_BANDS) -> dict:
     """Each model's error rate (%) on each true state, per band of first camera frames: the bands
     are ``[-inf, b0), [b0, b1), ..., [b_last, inf)``; a band without windows of a state reads NaN."""
     edges = [int(b) for b in bands]
@@ -90,18 +91,14 @@ def class_position_errors(visual: ScoredWindows, tactile: ScoredWindows, weight:
     _check_same_windows(visual, tactile)
     band = np.searchsorted(np.asarray(edges), visual.start_frame, side="right")
     names = [f"< {edges[0]}"] + [f"{a}-{b - 1}" for a, b in zip(edges, edges[1:])] + [f">= {edges[-1]}"]
-    predictions = {"visual": visual.log_probs.argmax(1), "tactile": tactile.log_probs.argmax(1),
-                   f"product (w = {weight:g})": (visual.log_probs + weight * tactile.log_probs).argmax(1)}
+    in_band = [band == k for k in range(len(names))]
     rows = []
-    for model, predicted in predictions.items():
+    for model, predicted in _predictions(visual, tactile, weight).items():
         for state in GraspState:
-            errors = []
-            for k in range(len(names)):
-                m = (visual.labels == state) & (band == k)
-                errors.append(100 * float((predicted[m] != state).mean()) if m.any() else float("nan"))
+            cells = [(visual.labels == state) & m for m in in_band]
+            errors = [100 * float((predicted[m] != state).mean()) if m.any() else float("nan") for m in cells]
             rows.append({"model": model, "state": state.name.lower(), "errors": errors})
-    counts = [int((band == k).sum()) for k in range(len(names))]
-    return {"bands": names, "windows": counts, "rows": rows}
+    return {"bands": names, "windows": [int(m.sum()) for m in in_band], "rows": rows}
 
 
 def format_class_table(result: dict) -> str:
@@ -110,6 +107,12 @@ def format_class_table(result: dict) -> str:
     lines += [f"| {r['model']} | {r['state']} | " + " | ".join(f"{e:.0f}" for e in r["errors"]) + " |"
               for r in result["rows"]]
     return "error (%) per true state and first camera frame (windows per band)\n\n" + "\n".join(lines) + "\n"
+
+
+def _predictions(visual: ScoredWindows, tactile: ScoredWindows, weight: float) -> dict[str, np.ndarray]:
+    """Each expert's and their product's predicted state per window, by the name the tables print."""
+    return {"visual": visual.log_probs.argmax(1), "tactile": tactile.log_probs.argmax(1),
+            f"product (w = {weight:g})": (visual.log_probs + weight * tactile.log_probs).argmax(1)}
 
 
 def _check_same_windows(visual: ScoredWindows, tactile: ScoredWindows) -> None:
@@ -134,8 +137,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--boundary", type=int, default=10, help="first camera frame of the later windows (default 10)")
     p.add_argument("--split", default="test", choices=SPLITS)
     p.add_argument("--by-class", action="store_true", help="also each true state's error per band of first frames")
-    p.add_argument("--bands", type=int, nargs="+", default=[4, 6, 8, 10, 14, 20],
-                   help="first camera frames that open each band after the first (default 4 6 8 10 14 20)")
+    p.add_argument("--bands", type=int, nargs="+", default=list(DEFAULT_BANDS),
+                   help="first camera frames that open each band after the first (default "
+                        f"{' '.join(map(str, DEFAULT_BANDS))})")
     args = p.parse_args(argv)
     try:
         visual, tactile = score_windows(args.visual, args.split), score_windows(args.tactile, args.split)
